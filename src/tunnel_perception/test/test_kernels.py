@@ -11,10 +11,19 @@ from tunnel_perception.pointcloud2 import decode_view, encode
 from tunnel_perception.voxel_cloud import GRID_ROTATION, LazyVoxelCloud, VoxelGrid
 
 
-def reference_sums(pts, pix, blocks, A, b, c, r2, bits):
-    """{key: (offset sums (3,), count)} of the pixels pix[blocks] (>= 0), in float64 numpy."""
-    idx = pix[blocks].ravel()
-    p = np.asarray(pts, dtype=np.float64)[idx[idx >= 0]][:, :3]
+def block_pixels(w, h, bsz, blocks):
+    """The pixel indices of the ``bsz`` x ``bsz`` blocks of an h x w image (inside the image)."""
+    bw = -(-w // bsz)
+    out = []
+    for blk in blocks:
+        r0, c0 = (blk // bw) * bsz, (blk % bw) * bsz
+        out += [r * w + c for r in range(r0, min(r0 + bsz, h)) for c in range(c0, min(c0 + bsz, w))]
+    return np.array(out, dtype=np.intp)
+
+
+def reference_sums(pts, idx, A, b, c, r2, bits):
+    """{key: (offset sums (3,), count)} of the points pts[idx], in float64 numpy."""
+    p = np.asarray(pts, dtype=np.float64)[idx][:, :3]
     with np.errstate(invalid="ignore", over="ignore"):
         d = p - c
         keep = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= r2
@@ -32,20 +41,19 @@ def reference_sums(pts, pix, blocks, A, b, c, r2, bits):
     return out
 
 
-def kernel_sums(pts, pix, blocks, A, b, c, r2, bits, cap=16):
-    """The same through :func:`kernels.accumulate_blocks`, with a deliberately tiny table so
-    that it stops and is grown (:func:`kernels.rehash`) several times."""
+def kernel_sums(pts, w, h, bsz, blocks, A, b, c, r2, bits, cap=16):
+    """The same through :func:`kernels.accumulate_image_blocks`, with a deliberately tiny table
+    so that it stops and is grown (:func:`kernels.rehash`) several times."""
     table, n, start, added = kernels.new_table(cap), 0, 0, 0
     while start < blocks.size:
-        if 2 * (n + pix.shape[1]) > table[0].size:
+        if 2 * (n + bsz * bsz) > table[0].size:
             table = kernels.rehash(*table, n, 4 * table[0].size)
-        start, n, k = kernels.accumulate_blocks(pts, pix, blocks, start, A, b, c, r2, bits, *table, n)
+        start, n, k = kernels.accumulate_image_blocks(pts, w, h, bsz, blocks, start, A, b, c, r2, bits, *table, n)
         added += k
-    keys, sums, counts = table[0], table[1], table[2]
-    order = table[3][:n]
-    assert len(set(order.tolist())) == n and np.all(keys[order] >= 0)
-    assert np.count_nonzero(keys >= 0) == n
-    return {int(keys[o]): [sums[o], counts[o]] for o in order}, added
+    tkeys, tidx, dkeys, dacc = table
+    assert np.count_nonzero(tkeys >= 0) == n and len(set(dkeys[:n].tolist())) == n
+    assert np.all(dkeys[tidx[tkeys >= 0]] == tkeys[tkeys >= 0])  # the hash finds every voxel
+    return {int(dkeys[v]): [dacc[v, :3], dacc[v, 3]] for v in range(n)}, added
 
 
 def assert_same(ours, ref):
@@ -71,17 +79,19 @@ def random_cloud(rng, n, rec=3, dtype=np.float32):
     return P
 
 
-@pytest.mark.parametrize("rec", [3, 4, 8])
-def test_kernel_matches_numpy_on_faces_nan_inf(rec):
+@pytest.mark.parametrize(("rec", "w", "h", "bsz"), [(3, 100, 50, 4), (4, 97, 51, 4), (8, 100, 50, 3),
+                                                   (4, 5000, 1, 1)])
+def test_kernel_matches_numpy_on_faces_nan_inf(rec, w, h, bsz):
+    """Images whose size is not a multiple of the block (edge blocks are partial), and an
+    unorganized cloud (a 1 x N image of 1 x 1 blocks)."""
     rng = np.random.default_rng(7)
-    P = random_cloud(rng, 5000, rec)
+    P = random_cloud(rng, w * h, rec)
     pts = P[:, :3]  # strided view into the records, like a PointCloud2
-    pix = np.arange(5000, dtype=np.intp).reshape(1250, 4)
-    pix[rng.random(pix.shape) < 0.1] = -1  # pixels past the image edge
-    blocks = rng.choice(1250, 900, replace=False).astype(np.intp)
+    n_blocks = -(-w // bsz) * -(-h // bsz)
+    blocks = np.sort(rng.choice(n_blocks, int(0.7 * n_blocks), replace=False)).astype(np.intp)
     A, b, c = np.eye(3), np.full(3, 10.0), np.array([0.5, -0.25, 0.0])
-    ref = reference_sums(pts, pix, blocks, A, b, c, 25.0, 8)
-    ours, added = kernel_sums(pts, pix, blocks, A, b, c, 25.0, 8)
+    ref = reference_sums(pts, block_pixels(w, h, bsz, blocks), A, b, c, 25.0, 8)
+    ours, added = kernel_sums(pts, w, h, bsz, blocks, A, b, c, 25.0, 8)
     assert added == sum(n for _, n in ref.values())
     assert_same(ours, ref)
     on_face = [k for k, (s, _) in ref.items() if np.any(s == 0.0)]
@@ -99,17 +109,29 @@ def test_kernel_matches_numpy_with_a_camera_transform_and_readonly_float64_recor
     t = np.array([0.1, -0.2, 0.3])
     A = GRID_ROTATION @ R / voxel
     b = GRID_ROTATION @ t / voxel - grid.origin
-    pix = np.arange(8000, dtype=np.intp)[:, None]
     blocks = np.arange(8000, dtype=np.intp)
-    ref = reference_sums(ro[:, :3], pix, blocks, A, b, np.zeros(3), 25.0, grid.bits)
-    ours, _ = kernel_sums(ro[:, :3], pix, blocks, A, b, np.zeros(3), 25.0, grid.bits)
+    ref = reference_sums(ro[:, :3], blocks, A, b, np.zeros(3), 25.0, grid.bits)
+    ours, _ = kernel_sums(ro[:, :3], 8000, 1, 1, blocks, A, b, np.zeros(3), 25.0, grid.bits)
     assert_same(ours, ref)
     # float64 records (FLOAT64 PointCloud2 fields): the kernel reads them in float64 too
     P64 = random_cloud(rng, 3000, 5, np.float64)
-    pix64 = np.arange(3000, dtype=np.intp)[:, None]
     blocks64 = np.arange(3000, dtype=np.intp)
-    assert_same(kernel_sums(P64[:, :3], pix64, blocks64, A, b, np.zeros(3), 25.0, grid.bits)[0],
-                reference_sums(P64[:, :3], pix64, blocks64, A, b, np.zeros(3), 25.0, grid.bits))
+    assert_same(kernel_sums(P64[:, :3], 3000, 1, 1, blocks64, A, b, np.zeros(3), 25.0, grid.bits)[0],
+                reference_sums(P64[:, :3], blocks64, A, b, np.zeros(3), 25.0, grid.bits))
+
+
+def test_voxels_evicted_from_the_kernel_cache_and_met_again_add_up():
+    """Points of one voxel far apart in the pixel order, with many other voxels between them
+    (more than the kernel's cache lines), still sum into one voxel."""
+    n_vox = 4 * kernels.CACHE_LINES
+    centres = np.stack(np.unravel_index(np.arange(n_vox), (16, 16, n_vox // 256)), axis=1) + 0.5
+    pts = np.concatenate([centres - 0.2, centres + 0.1, centres]).astype(np.float32)  # each voxel 3 times
+    blocks = np.arange(pts.shape[0], dtype=np.intp)
+    A, b, c = np.eye(3), np.zeros(3), np.zeros(3)
+    ours, added = kernel_sums(pts, pts.shape[0], 1, 1, blocks, A, b, c, 1e6, 8)
+    assert added == pts.shape[0] and len(ours) == n_vox
+    assert all(n == 3 for _, n in ours.values())
+    assert_same(ours, reference_sums(pts, blocks, A, b, c, 1e6, 8))
 
 
 def test_grid_through_the_kernel_equals_the_grid_of_all_points():

@@ -1,17 +1,21 @@
 """Compiled (numba) kernels of step 1's voxelisation (:mod:`tunnel_perception.voxel_cloud`).
 
-The voxel grid's sums and counts live in an open-addressing hash table (int64 voxel keys,
-linear probing; -1 = empty slot) owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
+The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
-- ``tkeys`` (cap,) int64, ``tsums`` (cap, 3) float64 (sums of the points' offsets from their
-  voxel's corner, in voxels), ``tcounts`` (cap,) float64, ``order`` (cap,) int64: the occupied
-  slots in insertion order (its first ``n`` entries).
+- ``tkeys`` (cap,) int64 and ``tidx`` (cap,) int64: an open-addressing hash (linear probing;
+  -1 = empty slot) from a voxel key to the voxel's index;
+- ``dkeys`` (cap // 2,) int64 and ``dacc`` (cap // 2, 4) float64: the voxels, dense, in the
+  order they were first met: key, and the sums of the points' offsets from the voxel's corner
+  (in voxels) and the point count. The first ``n`` are occupied; the hash is at most half full.
 
-:func:`accumulate_blocks` is the hot loop: one pass over the pixels of the selected blocks of a
-camera view, each point (float32 camera frame, any strides: PointCloud2 records are read in
-place) transformed in float64 to voxel units u = A p + b, range-cropped (|p - c|^2 <= r2, which
+Dense voxels keep the sums that the hot loop adds to compact (a few hundred kB, in the L2
+cache) while the hash's random slots are only probed once per voxel and cache line.
+
+:func:`accumulate_image_blocks` is the hot loop: one pass, in memory order, over the pixels of
+the selected blocks of a camera view, each point (float32 camera frame, any strides: PointCloud2
+records are read in place) transformed in float64 to voxel units u = A p + b, range-cropped (|p - c|^2 <= r2, which
 also drops NaN/Inf), floored to its voxel (every point in float64: the voxel is the one of the
-float64 reference grid), and added to the table. It stops before a block that could overfill
+float64 reference grid), and added to the table. It stops before blocks that could overfill
 the table (load above one half) and returns where it stopped; the caller grows the table
 (:func:`rehash`) and calls again from there.
 
@@ -29,6 +33,8 @@ import numba
 import numpy as np
 
 EMPTY = -1
+#: Lines of :func:`accumulate_image_blocks`' voxel cache (a power of two; 512 x 48 B fits L1).
+CACHE_LINES = 512
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -44,77 +50,91 @@ def _slot(tkeys, key, mask):
 
 
 @numba.njit(cache=True, nogil=True)
-def accumulate_blocks(pts, pix, blocks, start, A, b, c, r2, bits, tkeys, tsums, tcounts, order, n):
-    """Add the points of pixels ``pix[blocks[j]]`` (-1 entries skipped) for j >= start.
+def accumulate_image_blocks(pts, w, h, bsz, blocks, start, A, b, c, r2, bits, tkeys, tidx, dkeys, dacc, n):
+    """Add the points of the ``bsz`` x ``bsz`` pixel blocks ``blocks[start:]`` of an h x w image
+    (block index = block row * ceil(w / bsz) + block column, ascending; pixels past the image
+    edge skipped). An unorganized cloud of N points is a 1 x N image of 1 x 1 blocks.
 
-    pts: (N, 3+) float32 points (camera frame); pix: (B, m) pixel table; A (3, 3), b (3,): camera
-    point -> voxel units relative to the grid origin; c (3,): range-crop centre (camera frame),
-    r2: squared range; bits: bits per axis of a voxel key. Returns (next block (== blocks.size
-    when done), number of occupied voxels, number of points added)."""
-    cap = tkeys.size
-    mask = cap - 1
-    limit = cap // 2
-    m = pix.shape[1]
+    pts: (h * w, 3+) float32 points (camera frame, any strides); A (3, 3), b (3,): camera point
+    -> voxel units relative to the grid origin; c (3,): range-crop centre (camera frame), r2:
+    squared range; bits: bits per axis of a voxel key.
+
+    Stops before a block that could take the hash past a load of one half; returns (next
+    block (== blocks.size when done), number of occupied voxels, number of points added)."""
+    mask = tkeys.size - 1
+    limit = tkeys.size // 2
+    bw = (w + bsz - 1) // bsz
     top = (1 << bits) - 1
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = (A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2],
                                                    A[2, 0], A[2, 1], A[2, 2])
     b0, b1, b2 = b[0], b[1], b[2]
     c0, c1, c2 = c[0], c[1], c[2]
+    # A direct-mapped cache (L1-sized) of the voxels met recently: (offset sums, count) per
+    # line, added into the table's slot only when the line is taken by another voxel (or at
+    # the end). Range noise scatters neighbouring pixels over 2-3 voxels, so runs of one voxel
+    # are short; the cache keeps the table (megabytes, random slots) out of the per-pixel path.
+    ckeys = np.full(CACHE_LINES, EMPTY, dtype=np.int64)
+    cvox = np.zeros(CACHE_LINES, dtype=np.int64)  # the line's voxel index
+    cacc = np.zeros((CACHE_LINES, 4))
     added = 0
-    # the current voxel's sums stay in registers while neighbouring pixels fall into it (most
-    # do): the table is touched once per run of pixels, not once per pixel
-    run_key, s, r0, r1, r2_, rc = np.int64(EMPTY), 0, 0.0, 0.0, 0.0, 0.0
     j = start
-    while j < blocks.size and n + m <= limit:
-        blk = blocks[j]
+    while j < blocks.size and n + bsz * bsz <= limit:
+        first_row, first_col = (blocks[j] // bw) * bsz, (blocks[j] % bw) * bsz
         j += 1
-        for t in range(m):
-            p = pix[blk, t]
-            if p < 0:
-                continue
-            x = np.float64(pts[p, 0])
-            y = np.float64(pts[p, 1])
-            z = np.float64(pts[p, 2])
-            dx, dy, dz = x - c0, y - c1, z - c2
-            if not (dx * dx + dy * dy + dz * dz <= r2):  # also NaN / Inf
-                continue
-            u0 = a00 * x + a01 * y + a02 * z + b0
-            u1 = a10 * x + a11 * y + a12 * z + b1
-            u2 = a20 * x + a21 * y + a22 * z + b2
-            f0, f1, f2 = np.floor(u0), np.floor(u1), np.floor(u2)
-            i0, i1, i2 = min(max(np.int64(f0), 0), top), min(max(np.int64(f1), 0), top), min(max(np.int64(f2), 0), top)
-            key = (i0 << (2 * bits)) | (i1 << bits) | i2
-            if key != run_key:
-                if rc > 0.0:  # flush the run into its voxel
-                    tsums[s, 0] += r0
-                    tsums[s, 1] += r1
-                    tsums[s, 2] += r2_
-                    tcounts[s] += rc
-                s = _slot(tkeys, key, mask)
-                if tkeys[s] == EMPTY:
-                    tkeys[s] = key
-                    tsums[s, 0] = 0.0
-                    tsums[s, 1] = 0.0
-                    tsums[s, 2] = 0.0
-                    tcounts[s] = 0.0
-                    order[n] = s
-                    n += 1
-                run_key, r0, r1, r2_, rc = key, 0.0, 0.0, 0.0, 0.0
-            r0 += u0 - f0
-            r1 += u1 - f1
-            r2_ += u2 - f2
-            rc += 1.0
-            added += 1
-    if rc > 0.0:
-        tsums[s, 0] += r0
-        tsums[s, 1] += r1
-        tsums[s, 2] += r2_
-        tcounts[s] += rc
+        for row in range(first_row, min(first_row + bsz, h)):
+            for p in range(row * w + first_col, row * w + min(first_col + bsz, w)):
+                x = np.float64(pts[p, 0])
+                y = np.float64(pts[p, 1])
+                z = np.float64(pts[p, 2])
+                dx, dy, dz = x - c0, y - c1, z - c2
+                if not (dx * dx + dy * dy + dz * dz <= r2):  # also NaN / Inf
+                    continue
+                u0 = a00 * x + a01 * y + a02 * z + b0
+                u1 = a10 * x + a11 * y + a12 * z + b1
+                u2 = a20 * x + a21 * y + a22 * z + b2
+                f0, f1, f2 = np.floor(u0), np.floor(u1), np.floor(u2)
+                i0 = min(max(np.int64(f0), 0), top)
+                i1 = min(max(np.int64(f1), 0), top)
+                i2 = min(max(np.int64(f2), 0), top)
+                key = (i0 << (2 * bits)) | (i1 << bits) | i2
+                line = (i0 * 7 + i1 * 3 + i2) & (CACHE_LINES - 1)  # neighbours on different lines
+                if ckeys[line] != key:
+                    if ckeys[line] != EMPTY:
+                        _flush_line(cacc, cvox, line, dacc)
+                    sl = _slot(tkeys, key, mask)
+                    if tkeys[sl] == EMPTY:
+                        tkeys[sl] = key
+                        tidx[sl] = n
+                        dkeys[n] = key
+                        dacc[n, 0] = 0.0
+                        dacc[n, 1] = 0.0
+                        dacc[n, 2] = 0.0
+                        dacc[n, 3] = 0.0
+                        n += 1
+                    ckeys[line] = key
+                    cvox[line] = tidx[sl]
+                cacc[line, 0] += u0 - f0
+                cacc[line, 1] += u1 - f1
+                cacc[line, 2] += u2 - f2
+                cacc[line, 3] += 1.0
+                added += 1
+    for line in range(CACHE_LINES):
+        if ckeys[line] != EMPTY:
+            _flush_line(cacc, cvox, line, dacc)
     return j, n, added
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _flush_line(cacc, cvox, line, dacc):
+    """Add a cache line's sums into its voxel and empty the line."""
+    v = cvox[line]
+    for k in range(4):
+        dacc[v, k] += cacc[line, k]
+        cacc[line, k] = 0.0
+
+
 @numba.njit(cache=True, nogil=True)
-def add_sums(keys, sums, counts, tkeys, tsums, tcounts, order, n):
+def add_sums(keys, sums, counts, tkeys, tidx, dkeys, dacc, n):
     """Add partial voxels (keys (K,), (3, K) offset sums, (K,) counts); the table must have room
     for K more voxels. Returns the number of occupied voxels."""
     mask = tkeys.size - 1
@@ -123,38 +143,35 @@ def add_sums(keys, sums, counts, tkeys, tsums, tcounts, order, n):
         s = _slot(tkeys, key, mask)
         if tkeys[s] == EMPTY:
             tkeys[s] = key
-            tsums[s, 0] = 0.0
-            tsums[s, 1] = 0.0
-            tsums[s, 2] = 0.0
-            tcounts[s] = 0.0
-            order[n] = s
+            tidx[s] = n
+            dkeys[n] = key
+            dacc[n, :] = 0.0
             n += 1
-        tsums[s, 0] += sums[0, j]
-        tsums[s, 1] += sums[1, j]
-        tsums[s, 2] += sums[2, j]
-        tcounts[s] += counts[j]
+        v = tidx[s]
+        dacc[v, 0] += sums[0, j]
+        dacc[v, 1] += sums[1, j]
+        dacc[v, 2] += sums[2, j]
+        dacc[v, 3] += counts[j]
     return n
 
 
 @numba.njit(cache=True, nogil=True)
-def rehash(tkeys, tsums, tcounts, order, n, cap):
-    """The table moved into ``cap`` (a power of two) slots, insertion order kept."""
+def rehash(tkeys, tidx, dkeys, dacc, n, cap):
+    """The table moved into ``cap`` (a power of two) slots (and cap // 2 voxels), order kept."""
     nkeys = np.full(cap, EMPTY, dtype=np.int64)
-    nsums = np.empty((cap, 3), dtype=np.float64)
-    ncounts = np.empty(cap, dtype=np.float64)
-    norder = np.empty(cap, dtype=np.int64)
+    nidx = np.empty(cap, dtype=np.int64)
+    ndkeys = np.empty(cap // 2, dtype=np.int64)
+    ndacc = np.empty((cap // 2, 4), dtype=np.float64)
     mask = cap - 1
-    for j in range(n):
-        o = order[j]
-        key = tkeys[o]
+    for v in range(n):
+        key = dkeys[v]
         s = _slot(nkeys, key, mask)
         nkeys[s] = key
-        nsums[s, 0] = tsums[o, 0]
-        nsums[s, 1] = tsums[o, 1]
-        nsums[s, 2] = tsums[o, 2]
-        ncounts[s] = tcounts[o]
-        norder[j] = s
-    return nkeys, nsums, ncounts, norder
+        nidx[s] = v
+        ndkeys[v] = key
+        for k in range(4):
+            ndacc[v, k] = dacc[v, k]
+    return nkeys, nidx, ndkeys, ndacc
 
 
 @numba.njit(cache=True, nogil=True)
@@ -191,8 +208,9 @@ def block_range(corners, centres):
 
 
 def new_table(cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """An empty table of ``cap`` (a power of two) slots."""
-    return (np.full(cap, EMPTY, dtype=np.int64), np.empty((cap, 3)), np.empty(cap), np.empty(cap, dtype=np.int64))
+    """An empty table of ``cap`` (a power of two) slots: (tkeys, tidx, dkeys, dacc)."""
+    return (np.full(cap, EMPTY, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty(cap // 2, dtype=np.int64),
+            np.empty((cap // 2, 4)))
 
 
 _WARM: float | None = None
@@ -211,15 +229,12 @@ def warm_up() -> float:
     rec[:, :3] = [[0.1, 0.2, 0.3], [np.nan, 0, 0], [np.inf, 0, 0], [1.0, 1.0, 1.0]]
     ro = rec.copy()
     ro.flags.writeable = False
-    pix = np.arange(4, dtype=np.intp).reshape(2, 2)  # writeable (unorganized clouds: point indices)
-    pix_ro = pix.copy()  # organized: the shared read-only block table
-    pix_ro.flags.writeable = False
+    pix = np.arange(4, dtype=np.intp).reshape(2, 2)
     blocks = np.arange(2, dtype=np.intp)
     A, b, c = np.eye(3) * 10.0, np.full(3, 8.0), np.zeros(3)
     for pts in (ro[:, :3], rec[:, :3], np.ascontiguousarray(rec[:, :3])):
         gather_columns(pts, pix[0])
-        for table_pix in (pix_ro, pix):
-            accumulate_blocks(pts, table_pix, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
+        accumulate_image_blocks(pts, 2, 2, 1, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
     block_range(np.zeros((2, 2), dtype=np.float32), np.full((1, 1), np.nan, dtype=np.float32))
     table = new_table(16)
     n = add_sums(np.arange(3, dtype=np.int64), np.ones((3, 3)), np.ones(3), *table, 0)

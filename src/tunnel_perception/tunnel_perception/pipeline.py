@@ -163,6 +163,7 @@ class AxisEstimator:
         self.p = PERCEPTION_PARAMS.validate(params or {})
         self.counter = 0
         self.c = np.zeros(3)  # the vehicle (base_link origin)
+        self._voxels = 0  # voxels of the last robust W_s: the next one is about as large
         kernels.warm_up()  # compile (or load from the cache) now, never in a cycle
 
     def reset(self) -> None:
@@ -185,10 +186,12 @@ class AxisEstimator:
         if p["algorithm"] == "robust":
             width = max((v.points.shape[1] for v in views if v.points.ndim == 3 and v.points.shape[0] > 1), default=1)
             block = p["pixel_stride"] or auto_stride(width, p["sample_columns"])
-            source: Any = LazyVoxelCloud(views, p["voxel_size"], self.c, p["max_range"], block)
+            source: Any = LazyVoxelCloud(views, p["voxel_size"], self.c, p["max_range"], block,
+                                         expected=self._voxels)
         else:
             source = StaticCloud(self.lattice_downsampled(views))
         result = self._run(source, F, lambda index: lazy_normals(index, p["normal_k"], self.c))
+        self._voxels = result.n_points
         result.latency_s = time.perf_counter() - t0
         return result
 

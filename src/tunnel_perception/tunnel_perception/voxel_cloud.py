@@ -21,7 +21,7 @@ there is the same as the reference's:
    voxels they share with earlier ones: every voxel whose centroid lies in a region holds all its
    points, i.e. it equals the whole-cloud voxel.
 
-The hot path is one compiled pass (:func:`tunnel_perception.kernels.accumulate_blocks`, numba)
+The hot path is one compiled pass (:func:`tunnel_perception.kernels.accumulate_image_blocks`, numba)
 over the pixels of the newly selected blocks, reading the decoded float32 records in place (any
 point step): each point is transformed in float64 to voxel units, range-cropped (which also
 drops NaN/Inf) and added to the grid's hash table of voxel sums and counts; every point is
@@ -77,9 +77,10 @@ class VoxelGrid:
     outside that sphere). Voxel coordinates are kept relative to ``origin`` (``bits`` per axis,
     one integer key per voxel) and the sums as the points' offsets from their voxel's corner
     (in voxels): small numbers. The voxels live in a hash table (:mod:`tunnel_perception.kernels`),
-    in the order they were first met."""
+    in the order they were first met. ``expected`` voxels (e.g. the previous frame's count) fit
+    without growing the table."""
 
-    def __init__(self, voxel: float, centre: np.ndarray | None = None, extent: float = 1e5):
+    def __init__(self, voxel: float, centre: np.ndarray | None = None, extent: float = 1e5, expected: int = 0):
         self.voxel = voxel
         self.centre = np.zeros(3) if centre is None else np.asarray(centre, dtype=float).reshape(3)
         self.centre_grid = GRID_ROTATION @ self.centre
@@ -87,7 +88,7 @@ class VoxelGrid:
         if voxel > 0:
             self.origin = np.floor((self.centre_grid - extent) / voxel).astype(np.int64) - 2
             self.bits = min(21, int(np.ceil(2 * extent / voxel) + 6).bit_length())
-            self._table = kernels.new_table(_TABLE_MIN)
+            self._table = kernels.new_table(max(_TABLE_MIN, 1 << int(2.5 * expected).bit_length()))
         self._n = 0
         self._plain: tuple[np.ndarray, np.ndarray] = (np.empty((3, 0)), np.empty(0))  # voxel <= 0: the points
         self._centroids: np.ndarray | None = np.empty((0, 3))
@@ -100,7 +101,7 @@ class VoxelGrid:
         """(M,) int64 voxel keys (voxel <= 0: the point numbers)."""
         if self.voxel <= 0:
             return np.arange(self._n, dtype=np.int64)
-        return self._table[0][self._table[3][:self._n]]
+        return self._table[2][:self._n]
 
     @property
     def sums(self) -> np.ndarray:
@@ -108,14 +109,14 @@ class VoxelGrid:
         the grid coordinates of the points)."""
         if self.voxel <= 0:
             return self._plain[0]
-        return self._table[1][self._table[3][:self._n]].T
+        return self._table[3][:self._n, :3].T
 
     @property
     def counts(self) -> np.ndarray:
         """(M,) float64 point counts."""
         if self.voxel <= 0:
             return self._plain[1]
-        return self._table[2][self._table[3][:self._n]]
+        return self._table[3][:self._n, 3]
 
     def add(self, points: np.ndarray) -> None:
         """Add (N, 3) base_link points."""
@@ -171,16 +172,18 @@ class VoxelGrid:
                                    np.ascontiguousarray(offsets, dtype=np.float64), c, *self._table, self._n)
         self._centroids = None
 
-    def accumulate_blocks(self, pts: np.ndarray, pix: np.ndarray, blocks: np.ndarray, A: np.ndarray,
-                          b: np.ndarray, c: np.ndarray, r2: float) -> int:
-        """Add the points pts[pix[blocks]] (camera frame; pix entries < 0 skipped) within sqrt(r2)
-        of c, placed by u = A p + b (voxel units relative to ``origin``), in one compiled pass
-        (:func:`tunnel_perception.kernels.accumulate_blocks`). Returns the number of points added."""
+    def accumulate_image_blocks(self, pts: np.ndarray, w: int, h: int, bsz: int, blocks: np.ndarray,
+                                A: np.ndarray, b: np.ndarray, c: np.ndarray, r2: float) -> int:
+        """Add the points of the (ascending) ``bsz`` x ``bsz`` blocks of an h x w image (camera
+        frame; an unorganized cloud: a 1 x N image of 1 x 1 blocks) within sqrt(r2) of c, placed
+        by u = A p + b (voxel units relative to ``origin``), in one compiled pass
+        (:func:`tunnel_perception.kernels.accumulate_image_blocks`). Returns the number of points
+        added."""
         start, added = 0, 0
         while start < blocks.size:
-            self._reserve(pix.shape[1])
-            start, self._n, k = kernels.accumulate_blocks(pts, pix, blocks, start, A, b, c, r2, self.bits,
-                                                          *self._table, self._n)
+            self._reserve(bsz * bsz)
+            start, self._n, k = kernels.accumulate_image_blocks(pts, w, h, bsz, blocks, start, A, b, c, r2,
+                                                                self.bits, *self._table, self._n)
             added += k
             if start < blocks.size:  # stopped before overfilling the table: grow it
                 self._reserve(self._table[0].size // 2)
@@ -375,12 +378,12 @@ class _ViewBlocks:
         if not self.organized:
             with np.errstate(invalid="ignore"):
                 sel = _in_intervals(self.flat @ f.astype(np.float32), intervals)
-            return self._accumulate(self._select(sel)[:, None], None)
+            return self._accumulate(self._select(sel))
         f32 = f.astype(np.float32)
         with np.errstate(invalid="ignore", over="ignore"):  # blocks without any return: NaN, never selected
             s_lo, s_hi = _block_range(np.tensordot(f32, self.corners, 1), np.tensordot(f32, self.centres, 1))
             sel = _in_intervals(s_lo.ravel(), intervals, margin, s_hi.ravel())
-        return self._accumulate(self._pix, self._select(sel))
+        return self._accumulate(self._select(sel))
 
     def _block_boxes(self) -> tuple[np.ndarray, ...]:
         """Axis-aligned boxes (camera frame) of the five samples of every block, (3, blocks) lo
@@ -403,7 +406,7 @@ class _ViewBlocks:
             with np.errstate(invalid="ignore"):
                 for g, r in zip(g_cam, radii, strict=True):
                     sel |= _sq_distances(self.flat, g, sq) <= np.float32(r * r)
-            return self._accumulate(self._select(sel)[:, None], None)
+            return self._accumulate(self._select(sel))
         lo, hi, slo, shi, members = self._block_boxes()
         sel = np.zeros(lo.shape[1], dtype=bool)
         free = ~self.taken  # only blocks not added yet can add points
@@ -415,26 +418,26 @@ class _ViewBlocks:
                 cand = cand[cand >= 0]
                 cand = cand[free[cand]]
                 sel[cand[_box_gap2(lo[:, cand], hi[:, cand], g32) <= reach]] = True
-        return self._accumulate(self._pix, self._select(sel))
+        return self._accumulate(self._select(sel))
 
     # -- voxel sums ------------------------------------------------------------------------
 
-    def _accumulate(self, pix: np.ndarray, blocks: np.ndarray | None) -> int:
-        """Add the points of the pixels pix[blocks] (None: every row of pix; entries < 0 are
-        skipped) to the grid, range-cropped. Returns the number of points added."""
+    def _accumulate(self, blocks: np.ndarray) -> int:
+        """Add the points of the (ascending) blocks (unorganized: point indices) to the grid,
+        range-cropped. Returns the number of points added."""
         grid = self.grid
-        if blocks is None:
-            blocks = np.arange(pix.shape[0], dtype=np.intp)
         if blocks.size == 0:
             return 0
         if grid.voxel <= 0:  # no voxel grid: the points themselves
-            idx = pix[blocks].ravel()
+            idx = self._pix[blocks].ravel() if self.organized else blocks
             pts = self.flat.take(idx[idx >= 0], axis=0)
             with np.errstate(invalid="ignore", over="ignore"):
                 pts = pts[self._in_range(pts)].astype(np.float64)
             grid.add_grid_columns(GRID_ROTATION @ (pts @ self.R.T + self.t).T)
             return pts.shape[0]
-        return grid.accumulate_blocks(self.flat, pix, blocks, self.A64, self.b64, self.c_cam, self.max_range ** 2)
+        w, h, b = (self.w, self.h, self.b) if self.organized else (self.flat.shape[0], 1, 1)
+        return grid.accumulate_image_blocks(self.flat, w, h, b, blocks, self.A64, self.b64, self.c_cam,
+                                            self.max_range ** 2)
 
     def _in_range(self, pts: np.ndarray) -> np.ndarray:
         return sq_norms(pts - self.c_cam.astype(np.float32)) <= np.float32(self.max_range ** 2)
@@ -479,14 +482,15 @@ class StaticCloud:
 
 
 class LazyVoxelCloud:
-    """W_s of step 1, voxelised region by region from the full-resolution clouds (module docstring)."""
+    """W_s of step 1, voxelised region by region from the full-resolution clouds (module docstring);
+    ``expected``: about how many voxels it will hold (sizes the table once)."""
 
     def __init__(self, views: Sequence[CloudView], voxel: float, c: np.ndarray, max_range: float, block: int = 4,
-                 margin: float = 0.05):
+                 margin: float = 0.05, expected: int = 0):
         self.voxel = voxel
         self.c = np.asarray(c, dtype=np.float64)
         self.margin = margin
-        self.grid = VoxelGrid(voxel, self.c, max_range)
+        self.grid = VoxelGrid(voxel, self.c, max_range, expected)
         self.views = [_ViewBlocks(v, block, self.grid, max_range) for v in views]
         self.n_added = 0
 
