@@ -7,7 +7,7 @@ import pytest
 
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView
-from tunnel_perception.pointcloud2 import decode_view, encode
+from tunnel_perception.pointcloud2 import decode_view, encode, layout_of, xyz_image
 from tunnel_perception.voxel_cloud import GRID_ROTATION, LazyVoxelCloud, VoxelGrid
 
 
@@ -162,3 +162,30 @@ def test_grid_through_the_kernel_equals_the_grid_of_all_points():
 def test_warm_up_is_idempotent():
     kernels.warm_up()
     assert kernels.warm_up() == 0.0
+
+
+@pytest.mark.parametrize("padded", [False, True])
+@pytest.mark.parametrize("organized", [True, False])
+@pytest.mark.parametrize("as_bytes", [False, True])
+def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes):
+    """Every layout a PointCloud2 decodes to (point_step 12 or padded, a read-only message
+    buffer or a writeable array, organized or not) runs on kernels compiled by warm_up: a
+    compile in a cycle would stall the first frame for seconds."""
+    from tunnel_perception.pipeline import AxisEstimator
+
+    kernels.warm_up()
+    compiled = [kernels.accumulate_image_blocks, kernels.gather_columns, kernels.block_range, kernels.add_sums,
+                kernels.rehash]
+    before = {k: len(k.signatures) for k in compiled}
+    rng = np.random.default_rng(5)
+    img = np.stack(np.meshgrid(np.linspace(-1, 1, 32), np.linspace(-1, 1, 24)), axis=-1)
+    img = np.concatenate([img, np.ones((24, 32, 1))], axis=-1).astype(np.float32) * np.float32(1.5)
+    img[rng.random((24, 32)) < 0.1] = np.nan
+    pts = img if organized else img.reshape(-1, 3)
+    msg = encode(pts, "cam", extra={"i": np.zeros(pts.shape[:-1], np.float32)} if padded else None)
+    # a deserialised message's read-only buffer, or a writeable one
+    xyz = xyz_image(bytes(msg.data), layout_of(msg)) if as_bytes else decode_view(msg)
+    assert xyz.flags.writeable != as_bytes
+    view = CloudView(xyz, np.eye(3), np.zeros(3))
+    AxisEstimator({"algorithm": "robust"}).estimate_views([view], np.array([0.0, 0.0, 1.0]))
+    assert {k: len(k.signatures) for k in compiled} == before

@@ -218,7 +218,8 @@ _WARM: float | None = None
 
 def warm_up() -> float:
     """Run every kernel once on tiny inputs of the types the pipeline passes (PointCloud2 records
-    read in place: read-only strided float32; writeable strided and contiguous float32), so
+    read in place: float32, strided (padded points) or contiguous (point_step 12), read-only
+    (a message's buffer) or writeable), so
     that they are compiled (or loaded from the cache) before the first cycle. Returns the
     seconds the first call took (0 afterwards)."""
     global _WARM
@@ -232,7 +233,10 @@ def warm_up() -> float:
     pix = np.arange(4, dtype=np.intp).reshape(2, 2)
     blocks = np.arange(2, dtype=np.intp)
     A, b, c = np.eye(3) * 10.0, np.full(3, 8.0), np.zeros(3)
-    for pts in (ro[:, :3], rec[:, :3], np.ascontiguousarray(rec[:, :3])):
+    packed = np.ascontiguousarray(rec[:, :3])  # point_step 12: contiguous records
+    packed_ro = packed.copy()
+    packed_ro.flags.writeable = False
+    for pts in (ro[:, :3], rec[:, :3], packed, packed_ro):
         gather_columns(pts, pix[0])
         accumulate_image_blocks(pts, 2, 2, 1, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
     block_range(np.zeros((2, 2), dtype=np.float32), np.full((1, 1), np.nan, dtype=np.float32))
