@@ -208,7 +208,7 @@ class BackgroundWriter:
 # --- writing: closed segments ---------------------------------------------------------------
 
 @dataclass
-class _Segment:
+class Segment:
     file: str
     start_ns: int = 2**63 - 1
     end_ns: int = 0
@@ -241,7 +241,7 @@ class SegmentedBagWriter:
         self.compress = compress and storage == "mcap"
         self._clock = clock
         self.topics: dict[str, TopicSpec] = {}
-        self.segments: list[_Segment] = []
+        self.segments: list[Segment] = []
         self._prior: dict[str, Any] | None = None  # what an appended bag held before
         self._last_ns = 0
         if self.folder.exists() and not self.folder.is_dir():
@@ -257,7 +257,7 @@ class SegmentedBagWriter:
             raise BagError(f"cannot create the bag folder {self.folder}: {exc.strerror}") from None
         self._writer: Any = None
         self._conns: dict[str, Any] = {}
-        self._current: _Segment | None = None
+        self._current: Segment | None = None
         self._opened_at = 0.0
         self.bytes_written = 0
         self.closed = False
@@ -366,7 +366,7 @@ class SegmentedBagWriter:
             writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         writer.open()
         self._writer = writer
-        self._current = _Segment(stem + STORAGE_SUFFIX[self.storage])
+        self._current = Segment(stem + STORAGE_SUFFIX[self.storage])
         self._opened_at = self._clock()
 
     def _write_metadata(self) -> None:
@@ -378,11 +378,11 @@ class SegmentedBagWriter:
 WRITER_NAME = "tunnelnav SegmentedBagWriter"
 
 
-def write_metadata(folder: Path, storage: str, topics: Iterable[TopicSpec], segments: list[_Segment],
-                   compression: str = "", prior: dict[str, Any] | None = None) -> None:
+def write_metadata(folder: Path, storage: str, topics: Iterable[TopicSpec], segments: list[Segment],
+                   compression: str = "", prior: dict[str, Any] | None = None, writer: str = WRITER_NAME) -> None:
     """``metadata.yaml`` of a bag made of ``segments`` (after the files of ``prior``, the
     metadata of the bag appended to), in the layout rosbags' Writer.close writes; replaced
-    atomically."""
+    atomically. ``writer`` goes into ``custom_data.writer``."""
     import yaml
     from rosbags.rosbag2.metadata import dump_qos_v9
 
@@ -419,7 +419,7 @@ def write_metadata(folder: Path, storage: str, topics: Iterable[TopicSpec], segm
         "compression_format": "",
         "compression_mode": "",
         "files": files,
-        "custom_data": {"writer": WRITER_NAME, "storage_compression": compression or "none"},
+        "custom_data": {"writer": writer, "storage_compression": compression or "none"},
         "ros_distro": "jazzy",
     }
     tmp = folder / "metadata.yaml.tmp"
@@ -655,6 +655,16 @@ class BagSource:
 
     def topics_of_type(self, msgtype: str) -> list[str]:
         return [t.name for t in self.topics.values() if t.msgtype == msgtype]
+
+    @property
+    def storage_files(self) -> list[Path]:
+        """The bag's storage files (those metadata.yaml lists, else those present)."""
+        return self._files()
+
+    @property
+    def sound(self) -> bool:
+        """rosbags opened the bag normally (nothing salvaged, no damage found so far)."""
+        return self._reader is not None and self.error is None
 
     # opening --------------------------------------------------------------------------------
 

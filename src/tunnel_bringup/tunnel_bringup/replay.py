@@ -53,6 +53,7 @@ from tunnel_bringup.bag_io import (
     topic_spec,
     typestore,
 )
+from tunnel_bringup.replay_splice import open_indexed, spliced_replay
 from tunnel_navigation.axis_goal import Pose, PoseHistory, axis_in_map, navigation_command
 from tunnel_navigation.errors import InputError, ParameterError
 from tunnel_navigation.geometry import quat_to_matrix
@@ -257,6 +258,15 @@ def serialize(msg: Any) -> bytes:
     return bytes(store.serialize_cdr(to_rosbags(msg, store), ros_type_name(msg)))
 
 
+def _aligned(raw: Any) -> Any:
+    """``raw`` itself, or a copy when it is a view at an address that is not 8-byte aligned (a
+    message in a memory-mapped bag): CDR aligns fields relative to the message start, so the
+    points of a cloud would be misaligned and decoding them would need a slower copy."""
+    if isinstance(raw, memoryview) and np.frombuffer(raw, dtype=np.uint8).ctypes.data % 8:
+        return bytes(raw)
+    return raw
+
+
 def _ros_time(stamp: Any) -> Any:
     from builtin_interfaces.msg import Time
 
@@ -398,7 +408,7 @@ class ReplayEngine:
 
     def _cloud(self, slot: _Slot) -> Any:
         if slot.msg is None and slot.raw is not None:
-            slot.msg = self._deserialize(slot.raw, CLOUD_TYPE, slot.mount.topic)
+            slot.msg = self._deserialize(_aligned(slot.raw), CLOUD_TYPE, slot.mount.topic)
             slot.raw = None
         return slot.msg
 
@@ -580,9 +590,9 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
                copy_inputs: bool = True, warn: Warn = _stderr) -> ReplaySummary:
     """Replay ``bag`` into ``out`` (default :func:`default_output`); see the module docstring.
     ``copy_inputs`` False writes only the replay's topics. Raises InputError for bad parameters
-    or an unusable bag before anything is written."""
-    from rosbags.rosbag2 import Writer
-
+    or an unusable bag before anything is written. A sound MCAP bag replayed into MCAP with its
+    inputs copied takes the fast path of :mod:`tunnel_bringup.replay_splice`; any other input
+    goes through rosbags."""
     bag = Path(bag)
     out_path = Path(out) if out is not None else default_output(bag)
     plugin = storage_plugin(storage)
@@ -607,43 +617,78 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
             warn(f"the bag has no {POSE_TOPIC}: perception only (no /navigation/goal, no heading from the velocity)")
         engine = ReplayEngine(settings, warn)
         summary.stats = engine.stats
-        def open_output() -> tuple[Any, tuple[dict[str, Any], dict[str, Any]]]:
-            writer = Writer(out_path, version=9, storage_plugin=plugin)
-            writer.open()
-            try:
-                return writer, _connections(writer, source, warn, copy_inputs)
-            except BaseException:
-                writer.close()
-                raise
-
+        mcaps = open_indexed(source.storage_files) if storage == "mcap" and copy_inputs and source.sound else None
         t0 = time.perf_counter()
-        first = last = None
-        background = BackgroundWriter(open_output)
-        copies, outputs = background.result
-        bar = _progress(source.message_count, progress)
-        try:
-            for spec, t, raw in source.messages():
-                first = t if first is None else first
-                last = t
-                conn = copies.get(spec.name)
-                if conn is not None:
-                    background.write(conn, t, raw)
-                for o in engine.feed(spec.name, spec.msgtype, t, raw):
-                    background.write(outputs[o.topic], o.t_ns, o.data)
-                summary.messages += 1
-                bar.update(1)
-            for o in engine.finish():
-                background.write(outputs[o.topic], o.t_ns, o.data)
-        except KeyboardInterrupt:
-            summary.interrupted = True
-        finally:
-            bar.close()
-            background.close()
+        if mcaps is not None:
+            try:
+                _replay_spliced(mcaps, source, out_path, engine, summary, cams, progress)
+            finally:
+                for m in mcaps:
+                    m.close()
+        else:
+            _replay_with_rosbags(source, out_path, plugin, engine, summary, progress, copy_inputs, warn)
         summary.wall_s = time.perf_counter() - t0
-        summary.bag_s = (last - first) * 1e-9 if first is not None and last is not None else 0.0
-        summary.error = source.error
+        summary.error = summary.error or source.error
     _write_params(out_path, settings, bag, warn)
     return summary
+
+
+def _replay_with_rosbags(source: BagSource, out_path: Path, plugin: Any, engine: ReplayEngine,
+                         summary: ReplaySummary, progress: bool, copy_inputs: bool, warn: Warn) -> None:
+    """Every message through rosbags; the output written by rosbags' Writer in a thread."""
+    from rosbags.rosbag2 import Writer
+
+    def open_output() -> tuple[Any, tuple[dict[str, Any], dict[str, Any]]]:
+        writer = Writer(out_path, version=9, storage_plugin=plugin)
+        writer.open()
+        try:
+            return writer, _connections(writer, source, warn, copy_inputs)
+        except BaseException:
+            writer.close()
+            raise
+
+    first = last = None
+    background = BackgroundWriter(open_output)
+    copies, outputs = background.result
+    bar = _progress(source.message_count, progress)
+    try:
+        for spec, t, raw in source.messages():
+            first = t if first is None else first
+            last = t
+            conn = copies.get(spec.name)
+            if conn is not None:
+                background.write(conn, t, raw)
+            for o in engine.feed(spec.name, spec.msgtype, t, raw):
+                background.write(outputs[o.topic], o.t_ns, o.data)
+            summary.messages += 1
+            bar.update(1)
+        for o in engine.finish():
+            background.write(outputs[o.topic], o.t_ns, o.data)
+    except KeyboardInterrupt:
+        summary.interrupted = True
+    finally:
+        bar.close()
+        background.close()
+    summary.bag_s = (last - first) * 1e-9 if first is not None and last is not None else 0.0
+
+
+def _replay_spliced(mcaps: list[Any], source: BagSource, out_path: Path, engine: ReplayEngine,
+                    summary: ReplaySummary, cams: list[CameraMount], progress: bool) -> None:
+    """Only the messages the nodes read, the input copied chunk by chunk
+    (:mod:`tunnel_bringup.replay_splice`)."""
+    needed = {m.topic: CLOUD_TYPE for m in cams} | {POSE_TOPIC: POSE_TYPE, VELOCITY_TOPIC: TWIST_TYPE}
+    total = sum(n for m in mcaps for cid, n in m.channel_counts.items()
+                if cid in m.channels and m.channels[cid].topic in needed)
+    bar = _progress(total, progress)
+    try:
+        copied, first, last, error, interrupted = spliced_replay(
+            mcaps, out_path, needed, engine.feed, engine.finish, OUTPUT_TOPICS, RECORDED_PREFIX, source.topics,
+            lambda: bar.update(1))
+    finally:
+        bar.close()
+    summary.messages = copied
+    summary.error, summary.interrupted = error, interrupted
+    summary.bag_s = (last - first) * 1e-9 if first is not None and last is not None else 0.0
 
 
 def _connections(writer: Any, source: BagSource, warn: Warn, copy_inputs: bool = True
