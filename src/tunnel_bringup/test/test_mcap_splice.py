@@ -235,3 +235,13 @@ def test_the_fast_path_stops_at_a_damaged_chunk_and_says_so(tmp_path):
     got, _ = bag_messages(tmp_path / "out")
     assert len(got["/perception/debug/points"]) == s.stats.frames
     assert max(t for t, _ in got["/camera/front/points"]) < victim.end_ns
+
+
+def test_outputs_only_through_the_fast_path(tmp_path, monkeypatch):
+    fast = replay.replay_bag(SAMPLE, tmp_path / "fast", progress=False, copy_inputs=False, warn=lambda _: None)
+    monkeypatch.setattr(replay, "open_indexed", lambda files: None)
+    slow = replay.replay_bag(SAMPLE, tmp_path / "slow", progress=False, copy_inputs=False, warn=lambda _: None)
+    assert fast.line().split(";")[0] == slow.line().split(";")[0]
+    (ma, ta), (mb, tb) = bag_messages(tmp_path / "fast"), bag_messages(tmp_path / "slow")
+    assert ta == tb and set(ta) == set(replay.OUTPUT_TOPICS)
+    assert ma == mb

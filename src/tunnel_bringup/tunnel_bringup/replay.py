@@ -531,7 +531,7 @@ class ReplaySummary:
     cameras: list[str]
     cameras_from: str
     stats: ReplayStats
-    messages: int = 0
+    messages: int = 0  # input messages copied (outputs only: read)
     bag_s: float = 0.0
     wall_s: float = 0.0
     has_pose: bool = False
@@ -590,9 +590,8 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
                copy_inputs: bool = True, warn: Warn = _stderr) -> ReplaySummary:
     """Replay ``bag`` into ``out`` (default :func:`default_output`); see the module docstring.
     ``copy_inputs`` False writes only the replay's topics. Raises InputError for bad parameters
-    or an unusable bag before anything is written. A sound MCAP bag replayed into MCAP with its
-    inputs copied takes the fast path of :mod:`tunnel_bringup.replay_splice`; any other input
-    goes through rosbags."""
+    or an unusable bag before anything is written. A sound MCAP bag replayed into MCAP takes the
+    fast path of :mod:`tunnel_bringup.replay_splice`; any other input goes through rosbags."""
     bag = Path(bag)
     out_path = Path(out) if out is not None else default_output(bag)
     plugin = storage_plugin(storage)
@@ -617,11 +616,11 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
             warn(f"the bag has no {POSE_TOPIC}: perception only (no /navigation/goal, no heading from the velocity)")
         engine = ReplayEngine(settings, warn)
         summary.stats = engine.stats
-        mcaps = open_indexed(source.storage_files) if storage == "mcap" and copy_inputs and source.sound else None
+        mcaps = open_indexed(source.storage_files) if storage == "mcap" and source.sound else None
         t0 = time.perf_counter()
         if mcaps is not None:
             try:
-                _replay_spliced(mcaps, source, out_path, engine, summary, cams, progress)
+                _replay_spliced(mcaps, source, out_path, engine, summary, cams, progress, copy_inputs)
             finally:
                 for m in mcaps:
                     m.close()
@@ -673,7 +672,7 @@ def _replay_with_rosbags(source: BagSource, out_path: Path, plugin: Any, engine:
 
 
 def _replay_spliced(mcaps: list[Any], source: BagSource, out_path: Path, engine: ReplayEngine,
-                    summary: ReplaySummary, cams: list[CameraMount], progress: bool) -> None:
+                    summary: ReplaySummary, cams: list[CameraMount], progress: bool, copy_inputs: bool) -> None:
     """Only the messages the nodes read, the input copied chunk by chunk
     (:mod:`tunnel_bringup.replay_splice`)."""
     needed = {m.topic: CLOUD_TYPE for m in cams} | {POSE_TOPIC: POSE_TYPE, VELOCITY_TOPIC: TWIST_TYPE}
@@ -683,7 +682,7 @@ def _replay_spliced(mcaps: list[Any], source: BagSource, out_path: Path, engine:
     try:
         copied, first, last, error, interrupted = spliced_replay(
             mcaps, out_path, needed, engine.feed, engine.finish, OUTPUT_TOPICS, RECORDED_PREFIX, source.topics,
-            lambda: bar.update(1))
+            lambda: bar.update(1), copy_inputs)
     finally:
         bar.close()
     summary.messages = copied

@@ -92,10 +92,10 @@ class _Output:
     the replay's channels."""
 
     def __init__(self, path: Path, mcaps: list[IndexedMcap], outputs: dict[str, tuple[str, Any]],
-                 recorded_prefix: str, specs: dict[str, TopicSpec]):
+                 recorded_prefix: str, specs: dict[str, TopicSpec], copy_inputs: bool = True):
         self.writer = SplicedMcapWriter(path)
-        schemas = {s.id: s for m in mcaps for s in m.schemas.values()}
-        channels = {c.id: c for m in mcaps for c in m.channels.values()}
+        schemas = {s.id: s for m in mcaps for s in m.schemas.values()} if copy_inputs else {}
+        channels = {c.id: c for m in mcaps for c in m.channels.values()} if copy_inputs else {}
         for s in schemas.values():
             self.writer.add_schema(s)
         self.topics: dict[int, TopicSpec] = {}
@@ -166,16 +166,19 @@ def _needed(mcaps: list[IndexedMcap], needed: dict[str, str]) -> list[dict[int, 
 def spliced_replay(mcaps: list[IndexedMcap], out_path: Path, needed: dict[str, str],
                    feed: Callable[[str, str, int, Any], list[Any]], finish: Callable[[], list[Any]],
                    outputs: dict[str, tuple[str, Any]], recorded_prefix: str, specs: dict[str, TopicSpec],
-                   on_message: Callable[[], None]) -> tuple[int, int | None, int | None, str | None, bool]:
+                   on_message: Callable[[], None], copy_inputs: bool = True
+                   ) -> tuple[int, int | None, int | None, str | None, bool]:
     """Run ``feed(topic, type, t_ns, data)`` (the replay engine) on the ``needed`` messages (topic
     -> type) of ``mcaps`` in time order and write the output bag into ``out_path`` (a folder
-    that does not exist). Returns (input messages copied, first and last input time, the
-    damage found or None, interrupted)."""
+    that does not exist); ``copy_inputs`` False leaves the input out of it. Returns (input
+    messages copied (not copying: read), first and last input time, the damage found or None,
+    interrupted)."""
     out_path.mkdir(parents=True)
     ops: list[_Ops] = []
 
     def open_output() -> tuple[_Ops, None]:
-        ops.append(_Ops(_Output(out_path / f"{out_path.name}.mcap", mcaps, outputs, recorded_prefix, specs), out_path))
+        ops.append(_Ops(_Output(out_path / f"{out_path.name}.mcap", mcaps, outputs, recorded_prefix, specs,
+                                copy_inputs), out_path))
         return ops[0], None
 
     # the writer thread copies chunks (copy_file_range releases the GIL) while perception runs
@@ -185,7 +188,8 @@ def spliced_replay(mcaps: list[IndexedMcap], out_path: Path, needed: dict[str, s
     interrupted = False
 
     def stream(m: IndexedMcap, ids: dict[int, tuple[str, str]]) -> Iterator[tuple[int, str, str, Any]]:
-        for cid, t, data in m.messages(ids, on_chunk=lambda chunk, recs: background.write(m, chunk, recs)):
+        copy = (lambda chunk, recs: background.write(m, chunk, recs)) if copy_inputs else None
+        for cid, t, data in m.messages(ids, on_chunk=copy):
             topic, msgtype = ids[cid]
             yield t, topic, msgtype, data
 
@@ -195,10 +199,12 @@ def spliced_replay(mcaps: list[IndexedMcap], out_path: Path, needed: dict[str, s
 
     streams = [stream(m, ids) for m, ids in zip(mcaps, _needed(mcaps, needed), strict=True)]
     first = last = None
+    fed = 0
     try:
         for t, topic, msgtype, data in heapq.merge(*streams, key=lambda x: x[0]):
             first = t if first is None else first
             last = t
+            fed += 1
             write(feed(topic, msgtype, t, data))
             on_message()
         write(finish())
@@ -213,4 +219,4 @@ def spliced_replay(mcaps: list[IndexedMcap], out_path: Path, needed: dict[str, s
     finally:
         background.close()
     copied = sum(n for cid, n in out.writer.counts.items() if cid not in out.ids.values())
-    return copied, first, last, error, interrupted
+    return copied if copy_inputs else fed, first, last, error, interrupted
