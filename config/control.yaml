@@ -51,5 +51,6 @@ control_node:
     goal_max_age: 0.5            # s, goals/velocity commands older than this (by stamp) are dropped
     rate: 100.0                  # Hz, the control loop
     # --- node ---
+    cloud_heartbeat: perception  # clouds alive: perception's /perception/heartbeat, or 'clouds' (cloud_topics)
     cloud_topics: [/camera/front/points]
     frame_id: map

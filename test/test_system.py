@@ -67,9 +67,9 @@ def test_killing_perception_in_flight_holds_then_lands(tmp_path):
     autonomous = phases.index("AUTONOMOUS")
     after = phases[autonomous + 1:]
     assert "FAILSAFE_HOLD" in after and after[-1] == "LANDED", phases  # hold, then land
-    # each failsafe's cause is printed under its phase line
-    assert "FAILSAFE_HOLD: no axis estimate for" in out, out
-    assert "FAILSAFE_LAND: no axis estimate for a further" in out, out
+    # each failsafe's cause is printed under its phase line: the cloud heartbeat came from perception
+    assert "FAILSAFE_HOLD: no cloud heartbeat for more than 0.5 s" in out, out
+    assert "FAILSAFE_LAND: no cloud heartbeat for more than 2 s" in out, out
     assert json.loads((tmp_path / "kill_perception" / "summary.json").read_text())["collided"] is False
 
 

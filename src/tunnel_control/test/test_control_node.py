@@ -1,6 +1,7 @@
 """control_node in a real rclpy graph on loopback: the node runs as its installed console script;
 this process plays the bridge (pose, velocity, state, Trigger services, flying a QuadrotorModel
-with the setpoints it receives), the cameras (a PointCloud2 heartbeat) and navigation (goals)."""
+with the setpoints it receives), the cloud heartbeat (perception's /perception/heartbeat, or the
+camera's PointCloud2 with cloud_heartbeat = clouds) and navigation (goals)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+from std_msgs.msg import Header, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState  # noqa: E402
@@ -40,6 +41,7 @@ class FakeVehicle(Node):
                                     QuadrotorState.at_rest([0, 0, 0], 0.0, True))
         self.armed = self.offboard = False
         self.clouds_on = self.pose_on = True
+        self.heartbeat = "perception"  # or "clouds": what stands for the clouds being alive
         self.lock = threading.Lock()
         self.setpoints: list[tuple[float, float]] = []  # (arrival monotonic, thrust)
         self.states: list[tuple[float, str]] = []
@@ -51,6 +53,7 @@ class FakeVehicle(Node):
         self.vel_pub = self.create_publisher(TwistStamped, "/vehicle/velocity", COMMAND_QOS)
         self.state_pub = self.create_publisher(DiagnosticStatus, "/vehicle/state", LATCHED_QOS)
         self.cloud_pub = self.create_publisher(PointCloud2, "/camera/front/points", SENSOR_QOS)
+        self.heartbeat_pub = self.create_publisher(Header, "/perception/heartbeat", SENSOR_QOS)
         self.goal_pub = self.create_publisher(PoseStamped, "/navigation/goal", COMMAND_QOS)
         self.create_subscription(PoseStamped, "/control/setpoint", self._on_sp, COMMAND_QOS)
         self.create_subscription(String, "/control/mission_state", self._on_state, LATCHED_QOS)
@@ -132,7 +135,10 @@ class FakeVehicle(Node):
             cloud = PointCloud2()
             cloud.header.stamp = seconds_to_stamp(self.now())
             cloud.header.frame_id = "front_optical"
-            self.cloud_pub.publish(cloud)
+            if self.heartbeat == "clouds":  # only the one the node listens to
+                self.cloud_pub.publish(cloud)
+            else:
+                self.heartbeat_pub.publish(cloud.header)
             s = self.model.state
             goal = PoseStamped()
             goal.header.stamp = cloud.header.stamp
@@ -168,6 +174,8 @@ def graph(request):
     rclpy.init()
     hover, extra = getattr(request, "param", (0.5, []))
     node = FakeVehicle(hover)
+    if "cloud_heartbeat:=clouds" in extra:
+        node.heartbeat = "clouds"
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     thread = threading.Thread(target=ex.spin, daemon=True)
@@ -189,6 +197,8 @@ def graph(request):
         rclpy.try_shutdown()
 
 
+@pytest.mark.parametrize("graph", [(0.5, []), (0.5, ["-p", "cloud_heartbeat:=clouds"])], indirect=True,
+                         ids=["perception-heartbeat", "cloud-heartbeat"])
 def test_mission_setpoint_rate_and_failsafes(graph):
     node, proc = graph
     node.wait_state("PREFLIGHT", 15.0)

@@ -7,9 +7,13 @@ Subscribes
   /vehicle/pose           geometry_msgs/PoseStamped (map; base_link FLU in map ENU)
   /vehicle/velocity       geometry_msgs/TwistStamped (linear: map ENU)
   /vehicle/state          diagnostic_msgs/DiagnosticStatus (latched): armed, offboard, link, landed
-  <cloud_topics>          sensor_msgs/PointCloud2, only as a heartbeat of the camera streams: the
-                          subscriptions are raw (never deserialised), the newest arrival on any of
-                          them is "the clouds are alive"
+  /perception/heartbeat   std_msgs/Header (cloud_heartbeat = perception, the default): perception_node
+                          sends one for every cloud that reaches it; the newest is "the clouds are
+                          alive" (and perception with them)
+  <cloud_topics>          sensor_msgs/PointCloud2 (cloud_heartbeat = clouds): the camera streams
+                          themselves as the heartbeat, independent of perception; subscribed raw
+                          (never deserialised), but DDS still delivers every cloud (megabytes at
+                          30 Hz) to this process as well
 Publishes
   /control/setpoint       geometry_msgs/PoseStamped at ``rate`` (100 Hz): orientation = desired
                           attitude of base_link in map; position.x = normalised thrust [0, 1]
@@ -39,7 +43,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Header, String
 from std_srvs.srv import Trigger
 
 from tunnel_control.control_core import CONTROL_PARAMS, ControlCore
@@ -58,8 +62,15 @@ from tunnel_navigation.node_support import (
 )
 from tunnel_navigation.params import Param, ParamSet
 
+HEARTBEAT_TOPIC = "/perception/heartbeat"
+HEARTBEAT_SOURCES = ("perception", "clouds")
+
 NODE_PARAMS = ParamSet("control_node", (
-    Param("cloud_topics", ["/camera/front/points"], "PointCloud2 topics whose arrivals are the cloud heartbeat"),
+    Param("cloud_heartbeat", "perception", f"what says the clouds are alive: 'perception' ({HEARTBEAT_TOPIC}, "
+          "one per cloud perception_node receives) or 'clouds' (the cloud_topics themselves)",
+          choices=HEARTBEAT_SOURCES),
+    Param("cloud_topics", ["/camera/front/points"], "PointCloud2 topics whose arrivals are the cloud heartbeat "
+          "(cloud_heartbeat = clouds)"),
     Param("frame_id", "map", "frame of goals, pose and setpoints"),
     Param("warn_period", 5.0, "minimum seconds between two identical warnings", "s", greater_than=0.0),
 ))
@@ -94,8 +105,11 @@ class ControlNode(Node):
         self.create_subscription(PoseStamped, "/vehicle/pose", self._on_pose, SENSOR_QOS)
         self.create_subscription(TwistStamped, "/vehicle/velocity", self._on_twist, SENSOR_QOS)
         self.create_subscription(DiagnosticStatus, "/vehicle/state", self._on_vehicle_state, LATCHED_QOS)
-        for topic in self.p["cloud_topics"]:
-            self.create_subscription(PointCloud2, topic, self._on_cloud, SENSOR_QOS, raw=True)
+        if self.p["cloud_heartbeat"] == "perception":
+            self.create_subscription(Header, HEARTBEAT_TOPIC, self._on_cloud, SENSOR_QOS, raw=True)
+        else:
+            for topic in self.p["cloud_topics"]:
+                self.create_subscription(PointCloud2, topic, self._on_cloud, SENSOR_QOS, raw=True)
         self.clients_ = {a: self.create_client(Trigger, f"/vehicle/{a}") for a in ACTIONS}
         self.create_service(Trigger, "/control/start", self._srv_start)
         self.create_service(Trigger, "/control/land", self._srv_land)

@@ -264,9 +264,9 @@ class Mission:
         if self.state in _NEED_CLOUDS and cloud_age > p["cloud_hold_timeout"]:
             self._hold_cause = "clouds"
             self._resume_state = self.state
-            self._go(t, MissionState.FAILSAFE_HOLD, f"point clouds silent for more than {p['cloud_hold_timeout']:g} s")
+            self._go(t, MissionState.FAILSAFE_HOLD, f"no cloud heartbeat for more than {p['cloud_hold_timeout']:g} s")
         elif self.state == MissionState.FAILSAFE_HOLD and cloud_age > p["cloud_land_timeout"]:
-            self._go(t, MissionState.FAILSAFE_LAND, f"point clouds silent for more than {p['cloud_land_timeout']:g} s")
+            self._go(t, MissionState.FAILSAFE_LAND, f"no cloud heartbeat for more than {p['cloud_land_timeout']:g} s")
 
     def _enter_landing(self, t: float, reason: str, actions: list[str]) -> None:
         self._go(t, MissionState.LANDING, reason)
@@ -336,7 +336,7 @@ class Mission:
         elif s == MissionState.FAILSAFE_HOLD:
             assert self.entered_t is not None
             if self._hold_cause == "clouds" and cloud_age <= p["cloud_hold_timeout"]:
-                self._go(t, self._resume_state, "point clouds back")
+                self._go(t, self._resume_state, "cloud heartbeat back")
             elif self._hold_cause == "axis":
                 if inp.terminated_t is not None and inp.terminated_t >= self.entered_t:
                     self._go(t, MissionState.TERMINATING, "perception terminated while holding")

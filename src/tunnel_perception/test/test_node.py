@@ -23,7 +23,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
-from std_msgs.msg import Bool  # noqa: E402
+from std_msgs.msg import Bool, Header  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix  # noqa: E402
@@ -53,6 +53,7 @@ class Harness(Node):
         self.markers: list[MarkerArray] = []
         self.sections: list[PointCloud2] = []
         self.status: list[DiagnosticStatus] = []
+        self.heartbeats: list[Header] = []
         self.cloud_pubs = {c: self.create_publisher(PointCloud2, f"/camera/{c}/points", SENSOR_QOS) for c in cameras}
         self.pose_pub = self.create_publisher(PoseStamped, "/vehicle/pose", COMMAND_QOS)
         self.vel_pub = self.create_publisher(TwistStamped, "/vehicle/velocity", COMMAND_QOS)
@@ -65,6 +66,8 @@ class Harness(Node):
                                  SENSOR_QOS)
         self.create_subscription(DiagnosticStatus, "/perception_node/status", lambda m: self._keep(self.status, m),
                                  COMMAND_QOS)
+        self.create_subscription(Header, "/perception/heartbeat", lambda m: self._keep(self.heartbeats, m),
+                                 SENSOR_QOS)
 
     def _keep(self, store: list, item) -> None:
         with self.lock:
@@ -220,7 +223,12 @@ def test_bad_clouds_are_dropped_counted_and_empty_ones_terminate(graph):
     empty = encode(np.zeros((0, 3), np.float32), "front_optical")
     assert wait_for(lambda: len(h.axes) >= 1, 20.0, lambda: h.cloud_pubs["front"].publish(good)), "no axis"
     for msg in (bad, wrong_frame):
+        with h.lock:
+            n_beats = len(h.heartbeats)
         assert wait_for(lambda: False, 0.5, lambda m=msg: h.cloud_pubs["front"].publish(m)) is False
+        with h.lock:  # a cloud arrived: the heartbeat says so, whatever it held (control holds without it)
+            beats = h.heartbeats[n_beats:]
+        assert beats and all(b.frame_id == msg.header.frame_id for b in beats)
     n_axes = len(h.axes)
     assert wait_for(lambda: len(h.axes) > n_axes, 10.0, lambda: h.cloud_pubs["front"].publish(good)), \
         "the node stopped working after malformed clouds"

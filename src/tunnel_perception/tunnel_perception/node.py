@@ -26,7 +26,9 @@ any mission state (replay, benches, a bare graph) the counter always runs.
 
 A malformed cloud is dropped on arrival, so it never displaces the camera's last good cloud.
 
-Publishes ``/perception/axis`` (only when valid, stamped with the newest merged cloud's stamp),
+Publishes ``/perception/heartbeat`` (std_msgs/Header: the header of every cloud that arrives,
+on arrival; control_node's "the clouds are alive"), ``/perception/axis`` (only when valid,
+stamped with the newest merged cloud's stamp),
 ``/perception/terminated`` (std_msgs/Bool, latched; false at start, true once the step-9 counter
 reaches k, and it stays true), ``/perception/debug/points``, ``/perception/debug/sections`` and
 ``/perception_node/status``. A malformed cloud (CloudFormatError) or one whose frame_id is not
@@ -44,7 +46,7 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Bool, String
+from std_msgs.msg import Bool, Header, String
 from visualization_msgs.msg import MarkerArray
 
 from tunnel_navigation.geometry import quat_to_matrix
@@ -123,6 +125,7 @@ class PerceptionNode(Node):
         self.create_subscription(PoseStamped, "/vehicle/pose", self._on_pose, SENSOR_QOS)
         self.mission: str | None = None
         self.create_subscription(String, "/control/mission_state", self._on_mission, LATCHED_QOS)
+        self.heartbeat_pub = self.create_publisher(Header, "/perception/heartbeat", SENSOR_QOS)
         self.axis_pub = self.create_publisher(PoseStamped, "/perception/axis", COMMAND_QOS)
         self.term_pub = self.create_publisher(Bool, "/perception/terminated", LATCHED_QOS)
         self.points_pub = self.create_publisher(MarkerArray, "/perception/debug/points", COMMAND_QOS)
@@ -141,6 +144,7 @@ class PerceptionNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_cloud(self, name: str, msg: PointCloud2) -> None:
+        self.heartbeat_pub.publish(msg.header)  # first: the clouds are alive, whatever they hold
         try:
             decode_view(msg)  # a zero-copy layout check (microseconds)
         except CloudFormatError as exc:
