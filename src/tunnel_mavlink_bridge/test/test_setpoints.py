@@ -11,6 +11,7 @@ import pytest
 
 from tunnel_mavlink_bridge.frames import ros_attitude_to_mavlink
 from tunnel_mavlink_bridge.setpoints import (
+    GRACE_FRACTION,
     IGNORE_ATTITUDE,
     IGNORE_PITCH_RATE,
     IGNORE_ROLL_RATE,
@@ -134,7 +135,7 @@ def test_repeats_keep_a_grace_only_after_a_controller_at_about_the_stream_rate()
     fresh_at(100.0)
     assert s._next_due() == pytest.approx(100.01)  # one fresh setpoint: no rate known, no grace
     fresh_at(100.01)  # a controller at 100 Hz: its next setpoint is due before a repeat would be
-    assert s._next_due() == pytest.approx(100.022)
+    assert s._next_due() == pytest.approx(100.01 + 0.01 * (1 + GRACE_FRACTION))
     fresh_at(100.2)  # then a 5 Hz source: its repeats are one period apart from the first
     assert s._next_due() == pytest.approx(100.21)
     assert len(sink.times) == 3  # all three sent at once (no thread started)

@@ -8,7 +8,7 @@ yaw rate too when the feed-forward is zero: PX4 then tracks the quaternion and t
 
 Timing: every new setpoint is sent at once (the ROS -> UDP latency is one write), and the newest
 is repeated so that the stream never falls below ``rate`` (default 100 Hz): a repeat is due one
-period after the last send (plus a 20 % grace after a fresh setpoint when fresh ones come about as
+period after the last send (plus a 10 % grace after a fresh setpoint when fresh ones come about as
 often as the stream rate, so that a controller at the same nominal rate is not interleaved with
 repeats; a slower source gets no grace, its repeats stay one period apart). Bursts are capped at
 5x the rate. The stream
@@ -40,7 +40,7 @@ IGNORE_YAW_RATE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
 IGNORE_THRUST = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
-GRACE_FRACTION = 0.2
+GRACE_FRACTION = 0.1
 BURST_FACTOR = 5.0
 FUTURE_STAMP_TOLERANCE_S = 0.5
 #: The bridge asks for OFFBOARD only after 1 s + this of streaming.
