@@ -245,3 +245,20 @@ def test_outputs_only_through_the_fast_path(tmp_path, monkeypatch):
     (ma, ta), (mb, tb) = bag_messages(tmp_path / "fast"), bag_messages(tmp_path / "slow")
     assert ta == tb and set(ta) == set(replay.OUTPUT_TOPICS)
     assert ma == mb
+
+
+def test_a_compressed_chunk_that_does_not_decompress_stops_the_replay_there(tmp_path):
+    bag = tmp_path / "zstd"
+    shutil.copytree(SAMPLE, bag)
+    mcap = bag / f"{SAMPLE_NAME}.mcap"
+    with IndexedMcap(mcap) as m:
+        victim = m.chunks[len(m.chunks) // 2]
+    data = bytearray(mcap.read_bytes())
+    frame = victim.offset + 9 + 8 + 8 + 8 + 4 + 4 + len("zstd") + 8  # the zstd frame's magic number
+    data[frame] ^= 0xFF
+    mcap.write_bytes(bytes(data))
+    s = replay.replay_bag(bag, tmp_path / "out", progress=False, warn=lambda _: None)
+    assert s.error is not None and f"chunk at offset {victim.offset} does not decompress" in s.error
+    assert s.partial and s.stats.frames > 0
+    got, _ = bag_messages(tmp_path / "out")  # closed properly, the chunks before the damage in it
+    assert max(t for t, _ in got["/camera/front/points"]) < victim.start_ns

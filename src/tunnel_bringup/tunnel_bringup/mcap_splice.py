@@ -96,7 +96,8 @@ class _Cursor:
         self.buf, self.pos = buf, pos
         self.end = len(buf) if end is None else end
 
-    def _take(self, n: int) -> int:
+    def take(self, n: int) -> int:
+        """Advance over ``n`` bytes; where they start."""
         p = self.pos
         if p + n > self.end:
             raise NotIndexedError(f"a record ends past its bounds (offset {p})")
@@ -104,16 +105,16 @@ class _Cursor:
         return p
 
     def u16(self) -> int:
-        return _U16.unpack_from(self.buf, self._take(2))[0]
+        return _U16.unpack_from(self.buf, self.take(2))[0]
 
     def u32(self) -> int:
-        return _U32.unpack_from(self.buf, self._take(4))[0]
+        return _U32.unpack_from(self.buf, self.take(4))[0]
 
     def u64(self) -> int:
-        return _U64.unpack_from(self.buf, self._take(8))[0]
+        return _U64.unpack_from(self.buf, self.take(8))[0]
 
     def raw(self, n: int) -> bytes:
-        p = self._take(n)
+        p = self.take(n)
         return bytes(self.buf[p:p + n])
 
     def string(self) -> str:
@@ -130,16 +131,16 @@ class _Cursor:
 
 def _records(buf: Any, start: int, end: int) -> Iterator[tuple[int, int, int]]:
     """(opcode, content start, content end) of the records in buf[start:end]."""
-    pos = end_check = start
+    pos = start
     while pos < end:
         if pos + 9 > end:
             raise NotIndexedError(f"a record header is cut at offset {pos}")
         op, n = _RECORD.unpack_from(buf, pos)
-        end_check = pos + 9 + n
-        if end_check > end:
+        stop = pos + 9 + n
+        if stop > end:
             raise NotIndexedError(f"record 0x{op:02x} at offset {pos} runs past its section")
-        yield op, pos + 9, end_check
-        pos = end_check
+        yield op, pos + 9, stop
+        pos = stop
 
 
 def _schema(c: _Cursor) -> Schema:
@@ -230,18 +231,16 @@ class IndexedMcap:
         size, crc = c.u64(), c.u32()
         compression = c.string()
         n = c.u64()
-        start = c._take(n)
+        start = c.take(n)
         data = memoryview(self._map)[start:start + n]
         if compression:
-            from binascii import Error as BinError
-
             from rosbags.rosbag2.storage_mcap import DECOMPRESSORS
 
             if compression not in DECOMPRESSORS:
                 raise DamagedChunkError(f"chunk at offset {chunk.offset}: unsupported compression '{compression}'")
             try:
                 data = memoryview(DECOMPRESSORS[compression](data, size))
-            except (BinError, ValueError, RuntimeError, OSError) as exc:
+            except Exception as exc:  # zstd and lz4 raise their own error types on damaged frames
                 raise DamagedChunkError(f"chunk at offset {chunk.offset} does not decompress ({exc})") from None
         if len(data) != size:
             raise DamagedChunkError(f"chunk at offset {chunk.offset}: {len(data)} bytes, its header says {size}")
@@ -267,7 +266,7 @@ class IndexedMcap:
             if c.u16() != cid:
                 raise DamagedChunkError(f"chunk at offset {chunk.offset}: its index at {at} is of another channel")
             pairs = c.u32() // 16
-            p = c._take(pairs * 16)
+            p = c.take(pairs * 16)
             out += [(t, off, cid) for t, off in struct.iter_unpack("<QQ", self._map[p:p + pairs * 16])]
         out.sort()
         return out
