@@ -4,13 +4,17 @@
   (perception_node at 30 Hz, navigation_node, control_node, mavlink_bridge_node against the
   simulated PX4 as its own process); for each goal, the first /control/setpoint computed after it
   arrived, minus the stamp of the cloud it came from. Clouds are rendered once from the lab2 tunnel
-  and replayed with fresh stamps (the simulator cannot render 640 x 480 at 30 Hz).
+  and replayed with fresh stamps (the simulator cannot render 640 x 480 at 30 Hz). The arrivals
+  are taken by an observer process of their own (:func:`observe`): in the publishing process they
+  waited behind rclpy's ~5 ms publish of each cloud, which made the goals look late.
 * peak memory (RSS) of every node during that flight.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -48,9 +52,7 @@ def _frames(n: int = 30):
 
 def bench_graph_latency() -> list[BenchResult]:
     import rclpy
-    from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import PointCloud2
-    from std_msgs.msg import String
 
     from tunnel_perception.rig import load_rig, rig_parameters
 
@@ -63,8 +65,7 @@ def bench_graph_latency() -> list[BenchResult]:
         "mavlink_bridge_node": {"fcu_url": f"udpin:127.0.0.1:{bridge_port}"},
         "perception_node": {**rig, "rate_hz": CLOUD_RATE, "d1": 1.25, "d2": 1.75, "n_sections": 3},
         "navigation_node": {"v": 0.4, "d1": 1.25, "d2": 1.75, "r": 0.5},
-        "control_node": {**control, "cloud_topics": ["/camera/front/points"], "mission_timeout": 120.0,
-                         "axis_timeout": 30.0},
+        "control_node": {**control, "mission_timeout": 120.0, "axis_timeout": 30.0},
     }
     tmp = Path(tempfile.mkdtemp(prefix="tunnelnav-bench-graph-"))
     (tmp / "params.yaml").write_text(yaml.safe_dump({n: {"ros__parameters": p} for n, p in params.items()}))
@@ -76,29 +77,20 @@ def bench_graph_latency() -> list[BenchResult]:
                                 ("perception_node", ("tunnel_perception", "perception_node")),
                                 ("navigation_node", ("tunnel_navigation", "navigation_node")),
                                 ("control_node", ("tunnel_control", "control_node")))]
-    axes: list[tuple[float, float]] = []  # (arrival, cloud stamp)
-    goals: list[tuple[float, float]] = []  # (arrival, cloud stamp)
-    setpoints: list[float] = []  # setpoint stamps
-    state = {"mission": ""}
+    observed = tmp / "observed.json"
+    children.append(Child("observer", [sys.executable, "-m", "tunnel_bringup.bench_graph", "observe", str(observed)],
+                          tmp / "observer.log"))
     rclpy.init()
     node = rclpy.create_node("bench_graph")
     try:
         for c in children:
             c.start()
         pub = node.create_publisher(PointCloud2, "/camera/front/points", SENSOR_QOS)
-        node.create_subscription(PoseStamped, "/perception/axis",
-                                 lambda m: axes.append((time.time(), stamp_to_seconds(m.header.stamp))), COMMAND_QOS)
-        node.create_subscription(PoseStamped, "/navigation/goal",
-                                 lambda m: goals.append((time.time(), stamp_to_seconds(m.header.stamp))), COMMAND_QOS)
-        node.create_subscription(PoseStamped, "/control/setpoint",
-                                 lambda m: setpoints.append(stamp_to_seconds(m.header.stamp)), COMMAND_QOS)
-        node.create_subscription(String, "/control/mission_state", lambda m: state.update(mission=m.data), LATCHED_QOS)
         i = 0
         period = 1.0 / CLOUD_RATE
         next_pub = time.monotonic()
         deadline = time.monotonic() + 90.0
-        measure_from = measure_to = None
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not observed.exists():
             now = time.monotonic()
             if now >= next_pub:
                 msg = frames[i % len(frames)]
@@ -109,20 +101,19 @@ def bench_graph_latency() -> list[BenchResult]:
                 for c in children:
                     if i % 30 == 0:
                         c.sample_memory()
-            rclpy.spin_once(node, timeout_sec=max(0.0, min(0.005, next_pub - time.monotonic())))
-            if state["mission"] == "AUTONOMOUS" and measure_from is None:
-                measure_from, measure_to = time.time() + 1.0, time.time() + 16.0
-            if measure_to is not None and time.time() > measure_to:
-                break
+            time.sleep(max(0.0, min(0.005, next_pub - time.monotonic())))
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
         for c in reversed(children):
             c.stop()
-    rows: list[BenchResult] = []
-    if measure_from is None:
+    if not observed.exists():
         return [BenchResult("graph", "cloud stamp -> setpoint latency", float("nan"), "ms", "p95 <= 50 ms",
                             f"the mission never reached AUTONOMOUS (logs in {tmp})")]
+    seen = json.loads(observed.read_text())
+    axes, goals, setpoints = seen["axes"], seen["goals"], seen["setpoints"]
+    measure_from, measure_to = seen["window"]
+    rows: list[BenchResult] = []
     sp = np.array(sorted(setpoints))
     lat_goal, lat_sp = [], []
     for arrival, stamp in goals:
@@ -144,8 +135,53 @@ def bench_graph_latency() -> list[BenchResult]:
                             "ms", "", f"p95 {np.percentile(lat_goal_ms, 95):.1f} ms; + navigation"))
     rows.append(BenchResult("graph", "goals per second", lat_sp_ms.size / 15.0, "Hz", "", "estimates that arrived"))
     for c in children:
-        rows.append(BenchResult("memory", f"peak RSS {c.name}", c.peak_rss_mb, "MB", "", "during the graph flight"))
+        if c.name != "observer":
+            rows.append(BenchResult("memory", f"peak RSS {c.name}", c.peak_rss_mb, "MB", "", "during the graph flight"))
     return rows
 
 
+def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s: float = 85.0) -> None:
+    """The observer: from AUTONOMOUS + ``settle_s``, ``window_s`` of arrivals ((wall time, cloud
+    stamp) of axes and goals) and setpoint stamps, written to ``out`` (JSON) at the end."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import String
+
+    rclpy.init()
+    node = rclpy.create_node("bench_graph_observer")
+    axes: list[tuple[float, float]] = []
+    goals: list[tuple[float, float]] = []
+    setpoints: list[float] = []
+    state = {"mission": ""}
+    node.create_subscription(PoseStamped, "/perception/axis",
+                             lambda m: axes.append((time.time(), stamp_to_seconds(m.header.stamp))), COMMAND_QOS)
+    node.create_subscription(PoseStamped, "/navigation/goal",
+                             lambda m: goals.append((time.time(), stamp_to_seconds(m.header.stamp))), COMMAND_QOS)
+    node.create_subscription(PoseStamped, "/control/setpoint",
+                             lambda m: setpoints.append(stamp_to_seconds(m.header.stamp)), COMMAND_QOS)
+    node.create_subscription(String, "/control/mission_state", lambda m: state.update(mission=m.data), LATCHED_QOS)
+    window: tuple[float, float] | None = None
+    deadline = time.monotonic() + timeout_s
+    try:
+        while time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.01)
+            if window is None and state["mission"] == "AUTONOMOUS":
+                window = (time.time() + settle_s, time.time() + settle_s + window_s)
+            if window is not None and time.time() > window[1] + 0.2:
+                tmp = out.with_suffix(".tmp")
+                tmp.write_text(json.dumps({"axes": axes, "goals": goals, "setpoints": setpoints,
+                                           "window": window}))
+                tmp.replace(out)  # whole or absent: the bench waits for it
+                return
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
 BENCHES = {"graph": bench_graph_latency}
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "observe":
+        observe(Path(sys.argv[2]))
+    else:
+        sys.exit("usage: python -m tunnel_bringup.bench_graph observe OUT.json")
