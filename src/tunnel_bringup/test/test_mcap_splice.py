@@ -262,3 +262,28 @@ def test_a_compressed_chunk_that_does_not_decompress_stops_the_replay_there(tmp_
     assert s.partial and s.stats.frames > 0
     got, _ = bag_messages(tmp_path / "out")  # closed properly, the chunks before the damage in it
     assert max(t for t, _ in got["/camera/front/points"]) < victim.start_ns
+
+
+def test_an_unfinished_spliced_file_is_salvaged_up_to_its_last_chunk(tmp_path):
+    """A replay killed before its summary leaves chunks without an index: BagSource reads them."""
+    bag = tmp_path / "killed"
+    bag.mkdir()
+    with IndexedMcap(SAMPLE / f"{SAMPLE_NAME}.mcap") as m:
+        w = SplicedMcapWriter(bag / "killed.mcap")
+        for s in m.schemas.values():
+            w.add_schema(s)
+        for c in m.channels.values():
+            w.add_channel(c)
+        copied = 0
+        for chunk in m.chunks[:3]:
+            w.copy_chunk(m, chunk, m.records(chunk))
+            copied += sum(m.counts(chunk).values())
+        w.add_channel(Channel(99, 1, "/own", "cdr", {}))
+        for k in range(4):
+            w.write(99, m.chunks[3].start_ns + k, cdr(f"own{k}"))
+        w.abort()
+    with BagSource(bag) as src:
+        got = list(src.messages())
+        assert src.salvaged and "no footer" in (src.error or "")
+    assert len(got) == copied + 4
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
