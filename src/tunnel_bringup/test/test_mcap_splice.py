@@ -287,3 +287,43 @@ def test_an_unfinished_spliced_file_is_salvaged_up_to_its_last_chunk(tmp_path):
         assert src.salvaged and "no footer" in (src.error or "")
     assert len(got) == copied + 4
     assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
+
+
+def test_random_damage_is_named_never_raised_as_anything_else(tmp_path):
+    """400 copies of a small bag with 1-4 random bytes changed, each opened, read and spliced:
+    it works, or NotIndexedError / DamagedChunkError says why (replay then takes the rosbags
+    path, or names the damage); no other exception escapes."""
+    import random
+
+    src = rosbags_file(tmp_path / "in", [("/a", k, f"a{k}" * 50) for k in range(300)]
+                       + [("/b", k, "b") for k in range(300)])
+    data = src.read_bytes()
+    rng = random.Random(7)
+    outcomes = {"ok": 0, "named": 0}
+    for it in range(400):
+        damaged = bytearray(data)
+        for _ in range(rng.randint(1, 4)):
+            damaged[rng.randrange(len(damaged))] = rng.randrange(256)
+        path, out = tmp_path / f"f{it}.mcap", tmp_path / f"o{it}.mcap"
+        path.write_bytes(bytes(damaged))
+        w = None
+        try:
+            with IndexedMcap(path) as m:
+                w = SplicedMcapWriter(out)
+                for s in m.schemas.values():
+                    w.add_schema(s)
+                for c in m.channels.values():
+                    w.add_channel(c)
+                for _ in m.messages(list(m.channels), on_chunk=lambda chunk, recs, m=m, w=w: w.copy_chunk(m, chunk,
+                                                                                                           recs)):
+                    pass
+                w.close()
+            outcomes["ok"] += 1
+        except (NotIndexedError, DamagedChunkError):
+            outcomes["named"] += 1
+        finally:
+            if w is not None:
+                w.abort()
+            path.unlink()
+            out.unlink(missing_ok=True)
+    assert outcomes["named"] > 20 and outcomes["ok"] > 20  # both kinds of damage were met

@@ -118,7 +118,10 @@ class _Cursor:
         return bytes(self.buf[p:p + n])
 
     def string(self) -> str:
-        return self.raw(self.u32()).decode()
+        try:
+            return self.raw(self.u32()).decode()
+        except UnicodeDecodeError:
+            raise NotIndexedError(f"a string that is not UTF-8 before offset {self.pos}") from None
 
     def string_map(self) -> dict[str, str]:
         end = self.pos + self.u32()
@@ -216,7 +219,8 @@ class IndexedMcap:
                     cid = c.u16()
                     self.channel_counts[cid] = c.u64()
         for ch in chunks:
-            if ch.offset + ch.length + ch.index_length > summary_start:
+            if ch.offset + ch.length + ch.index_length > summary_start or any(
+                    not len(MAGIC) <= at <= summary_start - 15 for at in ch.index_offsets.values()):
                 raise NotIndexedError(f"{self.path.name}: a chunk index points past the data section")
         self.chunks = sorted(chunks, key=lambda x: (x.start_ns, x.offset))
         self.data_end = summary_start
