@@ -175,7 +175,7 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
 
     kernels.warm_up()
     compiled = [kernels.accumulate_image_blocks, kernels.gather_columns, kernels.block_range, kernels.add_sums,
-                kernels.rehash]
+                kernels.rehash, kernels.knn_in_ball]
     before = {k: len(k.signatures) for k in compiled}
     rng = np.random.default_rng(5)
     img = np.stack(np.meshgrid(np.linspace(-1, 1, 32), np.linspace(-1, 1, 24)), axis=-1)
@@ -189,3 +189,21 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
     view = CloudView(xyz, np.eye(3), np.zeros(3))
     AxisEstimator({"algorithm": "robust"}).estimate_views([view], np.array([0.0, 0.0, 1.0]))
     assert {k: len(k.signatures) for k in compiled} == before
+
+
+@pytest.mark.parametrize(("n", "k", "spread"), [(5000, 10, 0.05), (5000, 12, 2.0), (7, 10, 0.1), (300, 1, 0.5)])
+def test_knn_in_ball_is_the_exact_k_nearest(n, k, spread):
+    """Against a full sort, for queries near ``around`` (the ball starts small enough to need
+    growing when they are spread out) and a cloud smaller than k."""
+    from tunnel_perception.neighbours import BruteForceIndex, local_knn
+
+    rng = np.random.default_rng(n + k)
+    pts = rng.normal(size=(n, 3))
+    around = pts[0] + 0.01
+    at = around + rng.normal(scale=spread, size=(9, 3))
+    got = local_knn(BruteForceIndex(pts), around, at, k)
+    assert got.shape == (9, min(k, n))
+    for q, row in zip(at, got, strict=True):
+        d = np.linalg.norm(pts - q, axis=1)
+        want = np.argsort(d)[: min(k, n)]
+        assert list(row) == list(want)  # the same points, nearest first

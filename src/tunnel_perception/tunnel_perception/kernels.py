@@ -175,6 +175,49 @@ def rehash(tkeys, tidx, dkeys, dacc, n, cap):
 
 
 @numba.njit(cache=True, nogil=True)
+def knn_in_ball(points, around, at, k):
+    """(len(at), k) indices of the k points of ``points`` ((N, 3) float64) nearest to each row of
+    ``at`` (points near ``around``), nearest first; exact: the search ball around ``around`` is
+    grown until it holds every query's k-nearest ball (:func:`tunnel_perception.neighbours.local_knn`)."""
+    n = points.shape[0]
+    k = min(k, n)
+    d2 = np.empty(n)
+    for j in range(n):
+        e0, e1, e2 = points[j, 0] - around[0], points[j, 1] - around[1], points[j, 2] - around[2]
+        d2[j] = e0 * e0 + e1 * e1 + e2 * e2
+    reach = 0.0
+    for i in range(at.shape[0]):
+        e0, e1, e2 = at[i, 0] - around[0], at[i, 1] - around[1], at[i, 2] - around[2]
+        reach = max(reach, np.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+    radius = reach + 4.0 * np.sqrt(np.partition(d2, min(k, n - 1))[min(k, n - 1)])
+    out = np.empty((at.shape[0], k), dtype=np.int64)
+    best = np.empty(k)
+    while True:
+        local = np.flatnonzero(d2 <= radius * radius)
+        done = local.size == n
+        ok = True
+        for i in range(at.shape[0]):
+            m = 0  # the k smallest so far, sorted ascending (insertion: k is ~10)
+            for j in local:
+                e0, e1, e2 = points[j, 0] - at[i, 0], points[j, 1] - at[i, 1], points[j, 2] - at[i, 2]
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                if m < k or d < best[m - 1]:
+                    p = m if m < k else k - 1
+                    while p > 0 and best[p - 1] > d:
+                        best[p] = best[p - 1]
+                        out[i, p] = out[i, p - 1]
+                        p -= 1
+                    best[p] = d
+                    out[i, p] = j
+                    m = min(m + 1, k)
+            if m < k or reach + np.sqrt(best[k - 1]) > radius:
+                ok = False
+        if done or ok:
+            return out
+        radius *= 2.0
+
+
+@numba.njit(cache=True, nogil=True)
 def gather_columns(pts, idx):
     """(3, n) float32 x, y, z of the points ``pts[idx]`` (the block samples), read in place."""
     out = np.empty((3, idx.size), dtype=np.float32)
@@ -240,6 +283,8 @@ def warm_up() -> float:
         gather_columns(pts, pix[0])
         accumulate_image_blocks(pts, 2, 2, 1, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
     block_range(np.zeros((2, 2), dtype=np.float32), np.full((1, 1), np.nan, dtype=np.float32))
+    cloud = np.arange(12, dtype=np.float64).reshape(4, 3)
+    knn_in_ball(cloud, cloud[0], np.ascontiguousarray(cloud[:2]), 2)
     table = new_table(16)
     n = add_sums(np.arange(3, dtype=np.int64), np.ones((3, 3)), np.ones(3), *table, 0)
     rehash(*table, n, 32)

@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tunnel_perception.cloud_ops import sq_norms
+from tunnel_perception import kernels
 
 #: normals(indices into W_s) -> (len, 3) unit normals oriented toward the vehicle (free space)
 NormalsFn = Callable[[np.ndarray], np.ndarray]
@@ -79,23 +79,13 @@ def orient_toward(normals: np.ndarray, at: np.ndarray, viewpoint: np.ndarray) ->
 
 def local_knn(index: BruteForceIndex, around: np.ndarray, at: np.ndarray, k: int) -> np.ndarray:
     """(len(at), k) indices of the k nearest points of W_s to each point of ``at`` (points near
-    ``around``), found in a ball around ``around`` only: exact, because the ball is grown until
-    it contains every query's k-nearest ball."""
-    d2 = index.sq_distances(around)
-    reach = float(np.sqrt(np.max(sq_norms(at - around))))
-    radius = reach + 4.0 * float(np.sqrt(np.partition(d2, min(k, d2.size - 1))[min(k, d2.size - 1)]))
-    while True:
-        local = np.flatnonzero(d2 <= radius * radius)
-        pts = index.points[local]
-        diff = at[:, None, :] - pts[None, :, :]
-        dd = np.einsum("nmi,nmi->nm", diff, diff)
-        kk = min(k, local.size)
-        part = np.argpartition(dd, kk - 1, axis=1)[:, :kk] if kk < local.size else \
-            np.broadcast_to(np.arange(local.size), dd.shape)
-        kth = np.sqrt(np.take_along_axis(dd, part, axis=1).max(axis=1))
-        if local.size == len(index) or np.all(reach + kth <= radius):
-            return local[part]
-        radius *= 2.0
+    ``around``), nearest first, found in a ball around ``around`` only: exact, because the ball
+    is grown until it contains every query's k-nearest ball (compiled:
+    :func:`tunnel_perception.kernels.knn_in_ball`)."""
+    at = np.ascontiguousarray(np.atleast_2d(at), dtype=np.float64)
+    if len(index) == 0 or k <= 0:
+        return np.empty((at.shape[0], 0), dtype=np.int64)
+    return kernels.knn_in_ball(index.points, np.ascontiguousarray(around, dtype=np.float64).reshape(3), at, int(k))
 
 
 def lazy_normals(index: BruteForceIndex, normal_k: int, viewpoint: np.ndarray) -> NormalsFn:
