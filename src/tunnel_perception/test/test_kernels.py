@@ -175,7 +175,7 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
 
     kernels.warm_up()
     compiled = [kernels.accumulate_image_blocks, kernels.gather_columns, kernels.block_range, kernels.add_sums,
-                kernels.rehash, kernels.knn_in_ball]
+                kernels.rehash, kernels.knn_in_ball, kernels.blocks_near_balls]
     before = {k: len(k.signatures) for k in compiled}
     rng = np.random.default_rng(5)
     img = np.stack(np.meshgrid(np.linspace(-1, 1, 32), np.linspace(-1, 1, 24)), axis=-1)

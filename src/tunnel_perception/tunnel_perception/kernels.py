@@ -217,6 +217,36 @@ def knn_in_ball(points, around, at, k):
         radius *= 2.0
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _box_gap2(lo, hi, j, g0, g1, g2):
+    """Squared distance from (g0, g1, g2) to box j of (3, m) lo/hi; inf for a box with NaN."""
+    d = 0.0
+    for a, g in ((0, g0), (1, g1), (2, g2)):
+        low, high = np.float64(lo[a, j]), np.float64(hi[a, j])
+        if not (low <= high):  # NaN: a block without any return
+            return np.inf
+        e = low - g if g < low else (g - high if g > high else 0.0)
+        d += e * e
+    return d
+
+
+@numba.njit(cache=True, nogil=True)
+def blocks_near_balls(lo, hi, slo, shi, members, taken, centres, reach2, sel):
+    """Mark in ``sel`` every block not ``taken`` whose sample box ((3, blocks) lo/hi) comes within
+    sqrt(reach2[b]) of centres[b] for some ball b; the boxes of superblocks ((3, superblocks)
+    slo/shi; their blocks ``members``, -1 past the image edge) cull first. Boxes with NaN (no
+    return at all) are never selected."""
+    for b in range(centres.shape[0]):
+        g0, g1, g2, r2 = centres[b, 0], centres[b, 1], centres[b, 2], reach2[b]
+        for s in range(slo.shape[1]):
+            if _box_gap2(slo, shi, s, g0, g1, g2) > r2:
+                continue
+            for t in range(members.shape[1]):
+                blk = members[s, t]
+                if blk >= 0 and not taken[blk] and not sel[blk] and _box_gap2(lo, hi, blk, g0, g1, g2) <= r2:
+                    sel[blk] = True
+
+
 @numba.njit(cache=True, nogil=True)
 def gather_columns(pts, idx):
     """(3, n) float32 x, y, z of the points ``pts[idx]`` (the block samples), read in place."""
@@ -283,6 +313,11 @@ def warm_up() -> float:
         gather_columns(pts, pix[0])
         accumulate_image_blocks(pts, 2, 2, 1, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
     block_range(np.zeros((2, 2), dtype=np.float32), np.full((1, 1), np.nan, dtype=np.float32))
+    boxes = np.zeros((3, 2), dtype=np.float32)
+    members = np.array([[0, 1, -1]], dtype=np.intp)
+    members.flags.writeable = False  # voxel_cloud's cached superblock table
+    blocks_near_balls(boxes, boxes, boxes[:, :1].copy(), boxes[:, :1].copy(), members, np.zeros(2, dtype=bool),
+                      np.zeros((1, 3)), np.ones(1), np.zeros(2, dtype=bool))
     cloud = np.arange(12, dtype=np.float64).reshape(4, 3)
     knn_in_ball(cloud, cloud[0], np.ascontiguousarray(cloud[:2]), 2)
     table = new_table(16)

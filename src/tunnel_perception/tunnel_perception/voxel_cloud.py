@@ -275,14 +275,6 @@ def _pool(a: np.ndarray, fn) -> np.ndarray:
     return out
 
 
-def _box_gap2(lo: np.ndarray, hi: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Squared distance from the point g (3, 1) to each box of (3, m) lo/hi (NaN boxes: NaN)."""
-    gap = np.maximum(lo - g, 0.0)
-    gap += np.maximum(g - hi, 0.0)
-    gap *= gap
-    return gap.sum(axis=0)
-
-
 @lru_cache(maxsize=8)
 def _block_layout(h: int, w: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel indices of an h x w image cut into b x b blocks (shared by all frames of a size):
@@ -393,7 +385,8 @@ class _ViewBlocks:
             lo, hi = _block_range(self.corners, self.centres)
             members, _, _ = _superblocks(self.bh, self.bw)
             slo, shi = _pool(lo, np.fmin).reshape(3, -1), _pool(hi, np.fmax).reshape(3, -1)  # NaN ignored
-            self._boxes = lo.reshape(3, -1), hi.reshape(3, -1), slo, shi, members
+            lo, hi, slo, shi = (np.ascontiguousarray(a) for a in (lo.reshape(3, -1), hi.reshape(3, -1), slo, shi))
+            self._boxes = lo, hi, slo, shi, members
         return self._boxes
 
     def take_balls(self, centres: np.ndarray, radii: np.ndarray, margin: float) -> int:
@@ -409,15 +402,9 @@ class _ViewBlocks:
             return self._accumulate(self._select(sel))
         lo, hi, slo, shi, members = self._block_boxes()
         sel = np.zeros(lo.shape[1], dtype=bool)
-        free = ~self.taken  # only blocks not added yet can add points
-        with np.errstate(invalid="ignore"):  # NaN boxes (no return at all) are skipped
-            for g, r in zip(g_cam, radii, strict=True):
-                g32, reach = g.astype(np.float32)[:, None], np.float32((r + margin) ** 2)
-                # superblocks whose box comes within reach (a superset), then the boxes of their blocks
-                cand = members[np.flatnonzero(_box_gap2(slo, shi, g32) <= reach)].ravel()
-                cand = cand[cand >= 0]
-                cand = cand[free[cand]]
-                sel[cand[_box_gap2(lo[:, cand], hi[:, cand], g32) <= reach]] = True
+        reach2 = (np.asarray(radii, dtype=np.float64) + margin) ** 2
+        kernels.blocks_near_balls(lo, hi, slo, shi, members, self.taken, np.ascontiguousarray(g_cam, dtype=np.float64),
+                                  reach2, sel)
         return self._accumulate(self._select(sel))
 
     # -- voxel sums ------------------------------------------------------------------------
