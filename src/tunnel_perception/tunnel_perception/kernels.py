@@ -1,4 +1,6 @@
-"""Compiled (numba) kernels of step 1's voxelisation (:mod:`tunnel_perception.voxel_cloud`).
+"""Compiled (numba) kernels of the robust pipeline: step 1's voxelisation
+(:mod:`tunnel_perception.voxel_cloud`), the selection of the blocks near the balls of steps 5-7
+(:func:`blocks_near_balls`) and step 6's k-nearest search (:func:`knn_in_ball`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
