@@ -255,23 +255,26 @@ class IndexedMcap:
                 raise DamagedChunkError(f"chunk at offset {chunk.offset} fails its CRC check")
         return data
 
+    def _index_entries(self, chunk: Chunk, cid: int) -> tuple[int, int]:
+        """(offset, count) of the (log time, offset) pairs of channel ``cid``'s message index."""
+        at = chunk.index_offsets[cid]
+        op, n = _RECORD.unpack_from(self._map, at)
+        if op != OP_MESSAGE_INDEX:
+            raise DamagedChunkError(f"chunk at offset {chunk.offset}: no message index at offset {at}")
+        c = _Cursor(self._map, at + 9, at + 9 + n)
+        if c.u16() != cid:
+            raise DamagedChunkError(f"chunk at offset {chunk.offset}: its index at {at} is of another channel")
+        pairs = c.u32() // 16
+        return c.take(pairs * 16), pairs
+
     def message_index(self, chunk: Chunk, channel_ids: Iterable[int]) -> list[tuple[int, int, int]]:
         """(log time, offset in the chunk's records, channel id) of the chunk's messages of
         ``channel_ids``, in log-time order."""
         out: list[tuple[int, int, int]] = []
         for cid in channel_ids:
-            at = chunk.index_offsets.get(cid)
-            if at is None:
-                continue
-            op, n = _RECORD.unpack_from(self._map, at)
-            if op != OP_MESSAGE_INDEX:
-                raise DamagedChunkError(f"chunk at offset {chunk.offset}: no message index at offset {at}")
-            c = _Cursor(self._map, at + 9, at + 9 + n)
-            if c.u16() != cid:
-                raise DamagedChunkError(f"chunk at offset {chunk.offset}: its index at {at} is of another channel")
-            pairs = c.u32() // 16
-            p = c.take(pairs * 16)
-            out += [(t, off, cid) for t, off in struct.iter_unpack("<QQ", self._map[p:p + pairs * 16])]
+            if cid in chunk.index_offsets:
+                p, pairs = self._index_entries(chunk, cid)
+                out += [(t, off, cid) for t, off in struct.iter_unpack("<QQ", self._map[p:p + pairs * 16])]
         out.sort()
         return out
 
@@ -279,11 +282,14 @@ class IndexedMcap:
                  ) -> Iterator[tuple[int, int, memoryview]]:
         """(channel id, log time, data) of the messages of ``channel_ids`` in log-time order
         (chunks that overlap in time merged). ``on_chunk(chunk, records)`` is called for every
-        chunk, in order of its first message, before any of its messages is yielded."""
+        chunk, in order of its first message, before any of its messages is yielded; without it,
+        a chunk holding none of ``channel_ids`` is not opened."""
         wanted = sorted(set(channel_ids))
 
         def one(chunk: Chunk) -> Iterator[tuple[int, int, int, Any]]:
             yield chunk.start_ns, -1, 0, None  # opened only when the merge reaches it
+            if on_chunk is None and not any(cid in chunk.index_offsets for cid in wanted):
+                return  # nothing to read in it and nobody to hand it to: not even decompressed
             recs = self.records(chunk)
             if on_chunk is not None:
                 on_chunk(chunk, recs)
@@ -311,13 +317,7 @@ class IndexedMcap:
 
     def counts(self, chunk: Chunk) -> dict[int, int]:
         """Messages of the chunk per channel (from its message index records)."""
-        out = {}
-        for cid, at in chunk.index_offsets.items():
-            op, n = _RECORD.unpack_from(self._map, at)
-            if op != OP_MESSAGE_INDEX or n < 6:
-                raise DamagedChunkError(f"chunk at offset {chunk.offset}: no message index at offset {at}")
-            out[cid] = _U32.unpack_from(self._map, at + 11)[0] // 16
-        return out
+        return {cid: self._index_entries(chunk, cid)[1] for cid in chunk.index_offsets}
 
     def fileno(self) -> int:
         return self._file.fileno()

@@ -632,6 +632,11 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
     return summary
 
 
+def _span_s(first: int | None, last: int | None) -> float:
+    """Seconds from the first to the last message time (0 without messages)."""
+    return (last - first) * 1e-9 if first is not None and last is not None else 0.0
+
+
 def _replay_with_rosbags(source: BagSource, out_path: Path, plugin: Any, engine: ReplayEngine,
                          summary: ReplaySummary, progress: bool, copy_inputs: bool, warn: Warn) -> None:
     """Every message through rosbags; the output written by rosbags' Writer in a thread."""
@@ -668,7 +673,7 @@ def _replay_with_rosbags(source: BagSource, out_path: Path, plugin: Any, engine:
     finally:
         bar.close()
         background.close()
-    summary.bag_s = (last - first) * 1e-9 if first is not None and last is not None else 0.0
+    summary.bag_s = _span_s(first, last)
 
 
 def _replay_spliced(mcaps: list[Any], source: BagSource, out_path: Path, engine: ReplayEngine,
@@ -687,7 +692,7 @@ def _replay_spliced(mcaps: list[Any], source: BagSource, out_path: Path, engine:
         bar.close()
     summary.messages = copied
     summary.error, summary.interrupted = error, interrupted
-    summary.bag_s = (last - first) * 1e-9 if first is not None and last is not None else 0.0
+    summary.bag_s = _span_s(first, last)
 
 
 def _connections(writer: Any, source: BagSource, warn: Warn, copy_inputs: bool = True
