@@ -174,8 +174,7 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
     from tunnel_perception.pipeline import AxisEstimator
 
     kernels.warm_up()
-    compiled = [kernels.accumulate_image_blocks, kernels.gather_columns, kernels.block_range, kernels.add_sums,
-                kernels.rehash, kernels.knn_in_ball, kernels.blocks_near_balls]
+    compiled = kernels.COMPILED
     before = {k: len(k.signatures) for k in compiled}
     rng = np.random.default_rng(5)
     img = np.stack(np.meshgrid(np.linspace(-1, 1, 32), np.linspace(-1, 1, 24)), axis=-1)
@@ -207,3 +206,64 @@ def test_knn_in_ball_is_the_exact_k_nearest(n, k, spread):
         d = np.linalg.norm(pts - q, axis=1)
         want = np.argsort(d)[: min(k, n)]
         assert list(row) == list(want)  # the same points, nearest first
+
+
+def test_nearest_distances_and_oriented_normals_against_numpy():
+    rng = np.random.default_rng(11)
+    pts = rng.normal(size=(500, 3))
+    q = rng.normal(size=(7, 3))
+    want = np.linalg.norm(pts[None] - q[:, None], axis=2).min(axis=1)
+    np.testing.assert_allclose(kernels.nearest_distances(pts, q), want, rtol=1e-12)
+    assert np.all(np.isinf(kernels.nearest_distances(np.empty((0, 3)), q)))
+    # noisy planes z = a x + b y: the PCA normal is (-a, -b, 1) up to noise, oriented to the viewpoint
+    plane = np.column_stack([rng.uniform(-1, 1, (500, 2)), np.zeros(500)])
+    plane[:, 2] = 0.3 * plane[:, 0] - 0.2 * plane[:, 1] + rng.normal(scale=1e-3, size=500)
+    nb = np.argsort(np.linalg.norm(plane[None] - plane[:20, None], axis=2), axis=1)[:, :12]
+    for view, sign in ((np.array([0.0, 0.0, 5.0]), 1.0), (np.array([0.0, 0.0, -5.0]), -1.0)):
+        got = kernels.oriented_normals(plane, nb, view)
+        centred = plane[nb] - plane[nb].mean(axis=1, keepdims=True)
+        ref = np.linalg.eigh(np.einsum("nki,nkj->nij", centred, centred))[1][:, :, 0]
+        np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", got, ref)), 1.0, atol=1e-9)
+        true = sign * np.array([-0.3, 0.2, 1.0]) / np.linalg.norm([0.3, 0.2, 1.0])
+        np.testing.assert_allclose(got, np.broadcast_to(true, got.shape), atol=0.02)
+
+
+def test_block_boxes_and_slab_selection_against_numpy():
+    """The sample boxes of every block and superblock, and the blocks whose samples reach a slab,
+    against min/max over the five samples in numpy (NaN samples ignored, all-NaN blocks never
+    selected)."""
+    from tunnel_perception.voxel_cloud import _superblocks
+
+    rng = np.random.default_rng(3)
+    bh, bw = 19, 21  # not multiples of the superblock
+    corners = rng.uniform(0, 4, (3, bh + 1, bw + 1)).astype(np.float32)
+    corners[:, rng.random((bh + 1, bw + 1)) < 0.3] = np.nan
+    centres = rng.uniform(0, 4, (3, bh, bw)).astype(np.float32)
+    centres[:, rng.random((bh, bw)) < 0.3] = np.nan
+    corners[:, :3, :3] = np.nan  # a block (0, 0) without any return
+    centres[:, 0, 0] = np.nan
+    five = np.stack([corners[:, :-1, :-1], corners[:, :-1, 1:], corners[:, 1:, :-1], corners[:, 1:, 1:], centres])
+    with np.errstate(invalid="ignore"), pytest.warns(RuntimeWarning):
+        want_lo, want_hi = np.nanmin(five, axis=0).reshape(3, -1), np.nanmax(five, axis=0).reshape(3, -1)
+    members, _, _ = _superblocks(bh, bw)
+    lo, hi, slo, shi = kernels.block_boxes(corners, centres, members)
+    np.testing.assert_array_equal(lo, want_lo)
+    np.testing.assert_array_equal(hi, want_hi)
+    for s, row in enumerate(members):
+        blocks = row[row >= 0]
+        np.testing.assert_array_equal(slo[:, s], np.nanmin(want_lo[:, blocks], axis=1))
+        np.testing.assert_array_equal(shi[:, s], np.nanmax(want_hi[:, blocks], axis=1))
+    f = np.array([0.6, 0.0, 0.8])
+    intervals = np.array([[1.0, 1.3], [2.5, 2.6]])
+    taken = rng.random(bh * bw) < 0.2
+    sel = np.zeros(bh * bw, dtype=bool)
+    kernels.blocks_near_slabs(corners, centres, f, intervals, 0.05, taken, sel)
+    with np.errstate(invalid="ignore"), pytest.warns(RuntimeWarning):
+        s = np.tensordot(f, five.astype(np.float64), axes=([0], [1]))
+        s_lo, s_hi = np.nanmin(s, axis=0).ravel(), np.nanmax(s, axis=0).ravel()
+    want = np.zeros(bh * bw, dtype=bool)
+    for a, b in intervals:
+        want |= (s_hi >= a - 0.05) & (s_lo <= b + 0.05)
+    want &= ~taken
+    assert not want[0] and want.sum() > 10
+    np.testing.assert_array_equal(sel, want)

@@ -262,24 +262,149 @@ def gather_columns(pts, idx):
 
 
 @numba.njit(cache=True, nogil=True)
-def block_range(corners, centres):
-    """Min and max over each block's four corner samples ((bh+1, bw+1)) and its centre sample
-    ((bh, bw)), ignoring NaN (NaN only when all five are NaN): two (bh, bw) arrays."""
-    bh, bw = centres.shape
-    lo = np.empty((bh, bw), dtype=centres.dtype)
-    hi = np.empty((bh, bw), dtype=centres.dtype)
+def voxel_centroids(dkeys, dacc, n, bits, origin, voxel, R):
+    """Step 1's output W_s: the (n, 3) centroids of the first ``n`` voxels of a table, in
+    base_link. Voxel (i, j, k) relative to ``origin`` with mean offset m (in voxels) has its
+    centroid at q = (ijk + origin + m) * voxel in grid coordinates; R (3, 3): grid -> base_link."""
+    top = (1 << bits) - 1
+    out = np.empty((n, 3))
+    for v in range(n):
+        key = dkeys[v]
+        inv = 1.0 / dacc[v, 3]
+        q0 = (np.float64(key >> (2 * bits)) + origin[0] + dacc[v, 0] * inv) * voxel
+        q1 = (np.float64((key >> bits) & top) + origin[1] + dacc[v, 1] * inv) * voxel
+        q2 = (np.float64(key & top) + origin[2] + dacc[v, 2] * inv) * voxel
+        for a in range(3):
+            out[v, a] = R[a, 0] * q0 + R[a, 1] * q1 + R[a, 2] * q2
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_distances(points, queries):
+    """Steps 5 and 7: the clearance d_g,i of each query ((m, 3) float64) to W_s ((N, 3) float64),
+    i.e. the distance to its nearest point (inf when W_s is empty)."""
+    out = np.full(queries.shape[0], np.inf)
+    for i in range(queries.shape[0]):
+        q0, q1, q2 = queries[i, 0], queries[i, 1], queries[i, 2]
+        best = np.inf
+        for j in range(points.shape[0]):
+            e0, e1, e2 = points[j, 0] - q0, points[j, 1] - q1, points[j, 2] - q2
+            d = e0 * e0 + e1 * e1 + e2 * e2
+            if d < best:
+                best = d
+        out[i] = np.sqrt(best)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def oriented_normals(points, nb, viewpoint):
+    """Step 6's surface normals: for each row of ``nb`` (indices of a neighbourhood in
+    ``points``, (m, k)), the unit eigenvector of the smallest eigenvalue of the neighbourhood's
+    covariance (the PCA normal of PCL and Open3D), flipped to point toward ``viewpoint`` (the
+    sensor saw the surface from there: free space). The normal is at the neighbourhood's first
+    point."""
+    m, k = nb.shape
+    out = np.empty((m, 3))
+    cov = np.empty((3, 3))
+    for i in range(m):
+        c0 = c1 = c2 = 0.0
+        for j in range(k):
+            p = nb[i, j]
+            c0 += points[p, 0]
+            c1 += points[p, 1]
+            c2 += points[p, 2]
+        c0, c1, c2 = c0 / k, c1 / k, c2 / k
+        cov[:, :] = 0.0
+        for j in range(k):
+            p = nb[i, j]
+            e = (points[p, 0] - c0, points[p, 1] - c1, points[p, 2] - c2)
+            for a in range(3):
+                for b in range(a, 3):
+                    cov[a, b] += e[a] * e[b]
+        for a in range(3):
+            for b in range(a):
+                cov[a, b] = cov[b, a]
+        _, vecs = np.linalg.eigh(cov)
+        n0, n1, n2 = vecs[0, 0], vecs[1, 0], vecs[2, 0]
+        p = nb[i, 0]
+        if (n0 * (viewpoint[0] - points[p, 0]) + n1 * (viewpoint[1] - points[p, 1])
+                + n2 * (viewpoint[2] - points[p, 2])) < 0:
+            n0, n1, n2 = -n0, -n1, -n2
+        out[i, 0], out[i, 1], out[i, 2] = n0, n1, n2
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def block_boxes(corners, centres, members):
+    """The sample boxes of steps 5-7's block selection: min and max per axis over each block's
+    four corner samples ((3, bh+1, bw+1)) and centre sample ((3, bh, bw)), ignoring samples
+    without a return (NaN only when all five are NaN), as (3, bh*bw) lo and hi; and the boxes of
+    the superblocks (the blocks of each in ``members``, (superblocks, S*S), -1 past the edge),
+    (3, superblocks) lo and hi (NaN for a superblock without any return)."""
+    bh, bw = centres.shape[1], centres.shape[2]
+    lo = np.empty((3, bh * bw), dtype=centres.dtype)
+    hi = np.empty((3, bh * bw), dtype=centres.dtype)
+    for a in range(3):
+        for i in range(bh):
+            for j in range(bw):
+                mn, mx = np.inf, -np.inf
+                for v in (corners[a, i, j], corners[a, i, j + 1], corners[a, i + 1, j], corners[a, i + 1, j + 1],
+                          centres[a, i, j]):
+                    if v < mn:  # NaN compares false: ignored
+                        mn = v
+                    if v > mx:
+                        mx = v
+                if mn > mx:
+                    mn, mx = np.nan, np.nan
+                lo[a, i * bw + j], hi[a, i * bw + j] = mn, mx
+    ns = members.shape[0]
+    slo = np.empty((3, ns), dtype=centres.dtype)
+    shi = np.empty((3, ns), dtype=centres.dtype)
+    for s in range(ns):
+        for a in range(3):
+            mn, mx = np.inf, -np.inf
+            for t in range(members.shape[1]):
+                blk = members[s, t]
+                if blk >= 0:
+                    if lo[a, blk] < mn:
+                        mn = lo[a, blk]
+                    if hi[a, blk] > mx:
+                        mx = hi[a, blk]
+            if mn > mx:
+                mn, mx = np.nan, np.nan
+            slo[a, s], shi[a, s] = mn, mx
+    return lo, hi, slo, shi
+
+
+@numba.njit(cache=True, nogil=True)
+def blocks_near_slabs(corners, centres, f, intervals, margin, taken, sel):
+    """Steps 3-4's block selection: mark in ``sel`` every block not ``taken`` whose five samples
+    (corners (3, bh+1, bw+1), centres (3, bh, bw); NaN ignored) span distances s = p . f (camera
+    frame) that come within ``margin`` of one of the ``intervals`` ((k, 2) lo, hi). A block
+    without any return is never selected."""
+    bh, bw = centres.shape[1], centres.shape[2]
+    f0, f1, f2 = f[0], f[1], f[2]
     for i in range(bh):
         for j in range(bw):
-            a, z = np.inf, -np.inf
-            for v in (corners[i, j], corners[i, j + 1], corners[i + 1, j], corners[i + 1, j + 1], centres[i, j]):
-                if v < a:  # NaN compares false: ignored
-                    a = v
-                if v > z:
-                    z = v
-            if a > z:  # no sample with a return
-                a, z = np.nan, np.nan
-            lo[i, j], hi[i, j] = a, z
-    return lo, hi
+            blk = i * bw + j
+            if taken[blk]:
+                continue
+            mn, mx = np.inf, -np.inf
+            for r, c, src in ((i, j, 0), (i, j + 1, 0), (i + 1, j, 0), (i + 1, j + 1, 0), (i, j, 1)):
+                if src == 0:
+                    s = corners[0, r, c] * f0 + corners[1, r, c] * f1 + corners[2, r, c] * f2
+                else:
+                    s = centres[0, r, c] * f0 + centres[1, r, c] * f1 + centres[2, r, c] * f2
+                if s < mn:  # NaN compares false: ignored
+                    mn = s
+                if s > mx:
+                    mx = s
+            if mn > mx:
+                continue
+            for q in range(intervals.shape[0]):
+                if mx >= intervals[q, 0] - margin and mn <= intervals[q, 1] + margin:
+                    sel[blk] = True
+                    break
 
 
 def new_table(cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -289,6 +414,9 @@ def new_table(cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 _WARM: float | None = None
+#: Every kernel (for the test that none compiles after :func:`warm_up`).
+COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_balls, gather_columns, voxel_centroids,
+            nearest_distances, oriented_normals, block_boxes, blocks_near_slabs)
 
 
 def warm_up() -> float:
@@ -314,16 +442,21 @@ def warm_up() -> float:
     for pts in (ro[:, :3], rec[:, :3], packed, packed_ro):
         gather_columns(pts, pix[0])
         accumulate_image_blocks(pts, 2, 2, 1, blocks, 0, A, b, c, 25.0, 10, *new_table(16), 0)
-    block_range(np.zeros((2, 2), dtype=np.float32), np.full((1, 1), np.nan, dtype=np.float32))
-    boxes = np.zeros((3, 2), dtype=np.float32)
-    members = np.array([[0, 1, -1]], dtype=np.intp)
+    corners = gather_columns(rec[:, :3], np.arange(4, dtype=np.intp)).reshape(3, 2, 2)  # one block
+    centres = np.full((3, 1, 1), np.nan, dtype=np.float32)
+    members = np.array([[0, -1]], dtype=np.intp)
     members.flags.writeable = False  # voxel_cloud's cached superblock table
-    blocks_near_balls(boxes, boxes, boxes[:, :1].copy(), boxes[:, :1].copy(), members, np.zeros(2, dtype=bool),
-                      np.zeros((1, 3)), np.ones(1), np.zeros(2, dtype=bool))
+    lo, hi, slo, shi = block_boxes(corners, centres, members)
+    taken, sel = np.zeros(1, dtype=bool), np.zeros(1, dtype=bool)
+    blocks_near_slabs(corners, centres, np.ones(3), np.array([[0.0, 1.0]]), 0.05, taken, sel)
+    blocks_near_balls(lo, hi, slo, shi, members, taken, np.zeros((1, 3)), np.ones(1), sel)
     cloud = np.arange(12, dtype=np.float64).reshape(4, 3)
-    knn_in_ball(cloud, cloud[0], np.ascontiguousarray(cloud[:2]), 2)
+    nb = knn_in_ball(cloud, cloud[0], np.ascontiguousarray(cloud[:2]), 3)
+    oriented_normals(cloud, nb, np.zeros(3))
+    nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
     table = new_table(16)
     n = add_sums(np.arange(3, dtype=np.int64), np.ones((3, 3)), np.ones(3), *table, 0)
+    voxel_centroids(table[2], table[3], n, 10, np.zeros(3), 0.05, np.eye(3))
     rehash(*table, n, 32)
     _WARM = time.perf_counter() - t0
     return _WARM

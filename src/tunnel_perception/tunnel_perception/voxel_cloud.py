@@ -88,6 +88,7 @@ class VoxelGrid:
         if voxel > 0:
             self.origin = np.floor((self.centre_grid - extent) / voxel).astype(np.int64) - 2
             self.bits = min(21, int(np.ceil(2 * extent / voxel) + 6).bit_length())
+            self._origin64 = self.origin.astype(np.float64)
             self._table = kernels.new_table(max(_TABLE_MIN, 1 << int(2.5 * expected).bit_length()))
         self._n = 0
         self._plain: tuple[np.ndarray, np.ndarray] = (np.empty((3, 0)), np.empty(0))  # voxel <= 0: the points
@@ -196,24 +197,20 @@ class VoxelGrid:
         k = ijk.astype(np.int64)
         return (k[0] << (2 * self.bits)) | (k[1] << self.bits) | k[2]
 
-    def voxel_centres(self, keys: np.ndarray) -> np.ndarray:
-        """(3, K) grid coordinates of the centres of the voxels with the given keys."""
-        top = (1 << self.bits) - 1
-        k = keys.astype(np.int64)
-        ijk = np.stack([k >> (2 * self.bits), (k >> self.bits) & top, k & top]).astype(np.float64)
-        return (ijk + (self.origin[:, None] + 0.5)) * self.voxel
-
     @property
     def centroids(self) -> np.ndarray:
         """(M, 3) base_link centroid of each occupied voxel."""
         if self._centroids is None:
             if self.voxel <= 0:
-                grid = self.sums / self.counts
+                self._centroids = np.ascontiguousarray((GRID_ROTATION.T @ (self.sums / self.counts)).T)
             else:
-                grid = self.voxel_centres(self.keys) + (self.sums / self.counts - 0.5) * self.voxel
-            self._centroids = np.ascontiguousarray((GRID_ROTATION.T @ grid).T)
+                _, _, dkeys, dacc = self._table
+                self._centroids = kernels.voxel_centroids(dkeys, dacc, self._n, self.bits, self._origin64,
+                                                          self.voxel, _GRID_TO_BASE)
         return self._centroids
 
+
+_GRID_TO_BASE = np.ascontiguousarray(GRID_ROTATION.T)
 
 #: Initial slots of a VoxelGrid's hash table (grown by 4x when half full).
 _TABLE_MIN = 1 << 14
@@ -259,22 +256,6 @@ def _superblocks(bh: int, bw: int) -> tuple[np.ndarray, int, int]:
     return members, sh, sw
 
 
-def _pool(a: np.ndarray, fn) -> np.ndarray:
-    """``fn`` (np.fmin or np.fmax) over each _SUPER x _SUPER tile of the last two axes of a
-    (3, H, W) array (the edge tiles are padded with NaN, which both ignore)."""
-    S = _SUPER
-    h, w = a.shape[1:]
-    if h % S or w % S:
-        a = np.pad(a, ((0, 0), (0, -h % S), (0, -w % S)), constant_values=np.nan)
-    rows = a[:, 0::S]
-    for k in range(1, S):
-        rows = fn(rows, a[:, k::S])
-    out = rows[:, :, 0::S]
-    for k in range(1, S):
-        out = fn(out, rows[:, :, k::S])
-    return out
-
-
 @lru_cache(maxsize=8)
 def _block_layout(h: int, w: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pixel indices of an h x w image cut into b x b blocks (shared by all frames of a size):
@@ -307,15 +288,12 @@ def _merge_intervals(centres: np.ndarray, half: float) -> list[tuple[float, floa
     return out
 
 
-def _in_intervals(s: np.ndarray, intervals: list[tuple[float, float]], grow: float = 0.0,
-                  s_hi: np.ndarray | None = None) -> np.ndarray:
-    """Whether each value (or each range [s, s_hi]) meets one of the intervals grown by ``grow``."""
-    hi_v = s if s_hi is None else s_hi
-    sel = None
+def _in_intervals(s: np.ndarray, intervals: list[tuple[float, float]]) -> np.ndarray:
+    """Whether each value lies in one of the intervals."""
+    sel = np.zeros(s.shape, dtype=bool)
     for lo, hi in intervals:
-        m = (hi_v >= lo - grow) & (s <= hi + grow)
-        sel = m if sel is None else (sel | m)
-    return sel if sel is not None else np.zeros(s.shape, dtype=bool)
+        sel |= (s >= lo) & (s <= hi)
+    return sel
 
 
 class _ViewBlocks:
@@ -371,10 +349,9 @@ class _ViewBlocks:
             with np.errstate(invalid="ignore"):
                 sel = _in_intervals(self.flat @ f.astype(np.float32), intervals)
             return self._accumulate(self._select(sel))
-        f32 = f.astype(np.float32)
-        with np.errstate(invalid="ignore", over="ignore"):  # blocks without any return: NaN, never selected
-            s_lo, s_hi = _block_range(np.tensordot(f32, self.corners, 1), np.tensordot(f32, self.centres, 1))
-            sel = _in_intervals(s_lo.ravel(), intervals, margin, s_hi.ravel())
+        sel = np.zeros(self.bh * self.bw, dtype=bool)
+        kernels.blocks_near_slabs(self.corners, self.centres, f, np.array(intervals, dtype=np.float64).reshape(-1, 2),
+                                  margin, self.taken, sel)
         return self._accumulate(self._select(sel))
 
     def _block_boxes(self) -> tuple[np.ndarray, ...]:
@@ -382,11 +359,8 @@ class _ViewBlocks:
         and hi; the boxes of superblocks of ``_SUPER`` x ``_SUPER`` blocks (3, superblocks) lo and
         hi, and the blocks of each superblock ((superblocks, _SUPER^2), -1 past the edge)."""
         if self._boxes is None:
-            lo, hi = _block_range(self.corners, self.centres)
             members, _, _ = _superblocks(self.bh, self.bw)
-            slo, shi = _pool(lo, np.fmin).reshape(3, -1), _pool(hi, np.fmax).reshape(3, -1)  # NaN ignored
-            lo, hi, slo, shi = (np.ascontiguousarray(a) for a in (lo.reshape(3, -1), hi.reshape(3, -1), slo, shi))
-            self._boxes = lo, hi, slo, shi, members
+            self._boxes = (*kernels.block_boxes(self.corners, self.centres, members), members)
         return self._boxes
 
     def take_balls(self, centres: np.ndarray, radii: np.ndarray, margin: float) -> int:
@@ -438,16 +412,6 @@ def _sq_distances(pts: np.ndarray, g: np.ndarray, sq: np.ndarray | None = None) 
         if sq is None:
             sq = sq_norms(pts)
         return sq - 2.0 * (pts @ g32) + np.float32(g32 @ g32)
-
-
-def _block_range(corners: np.ndarray, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Element-wise min and max over each block's four corner samples and its centre sample
-    ((..., bh+1, bw+1) and (..., bh, bw); (k, ...) arrays channel by channel), ignoring
-    samples without a return (NaN only when all five are NaN)."""
-    if corners.ndim == 2:
-        return kernels.block_range(corners, centres)
-    pairs = [kernels.block_range(c, m) for c, m in zip(corners, centres, strict=True)]
-    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
 
 
 class StaticCloud:
@@ -505,15 +469,8 @@ class LazyVoxelCloud:
         centroid so far (every voxel holds real points of the cloud, and its final centroid lies
         in it) plus one voxel diagonal (inf while nothing was added). Building W_s within
         (bound) of a point is enough for its exact clearance."""
-        points = np.atleast_2d(points)
-        d = np.full(points.shape[0], np.inf)
-        W = self.grid.centroids
-        if W.shape[0]:
-            cols = np.ascontiguousarray(W.T)
-            for i, g in enumerate(points):
-                e = cols - g[:, None]
-                e *= e
-                d[i] = float(np.sqrt(e.sum(axis=0).min()))
+        queries = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+        d = kernels.nearest_distances(self.grid.centroids, queries)
         return d + np.sqrt(3.0) * max(self.voxel, 0.0)
 
     def add_balls(self, centres: np.ndarray, radius: float | np.ndarray) -> None:
