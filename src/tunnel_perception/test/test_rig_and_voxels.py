@@ -98,15 +98,19 @@ def test_voxel_grid_matches_open3d_and_accumulates_in_batches():
     np.testing.assert_allclose(np.sort(voxel_downsample(P, v), axis=0), np.sort(ours, axis=0), atol=1e-9)
 
 
-def test_lazy_voxel_cloud_is_exact_inside_its_regions(scenes, rng):
-    """W_s built around the slabs and balls equals the whole-cloud W_s there."""
-    tun = scenes.tunnel("circular", "straight")
-    cam = scenes.camera(scenes.D435, "circular", "straight")
+@pytest.mark.parametrize(("block", "profile", "yaw"), [(4, "circular", 0.0), (8, "circular", 0.0),
+                                                     (8, "rectangular", 0.6), (13, "elliptic", -0.4),
+                                                     (16, "arched", 0.3)])
+def test_lazy_voxel_cloud_is_exact_inside_its_regions(scenes, rng, block, profile, yaw):
+    """W_s built around the slabs and balls equals the whole-cloud W_s there, for any block
+    size, with the camera looking along the tunnel or yawed toward a wall (grazing views)."""
+    tun = scenes.tunnel(profile, "straight")
+    cam = scenes.camera(scenes.D435, profile, "straight")
     mount = scenes.front_mount()
-    view = scenes.render_views(cam, tun.pose_on_axis(3.0, 0.2, 0.1), [mount], rng)[0]
+    view = scenes.render_views(cam, tun.pose_on_axis(3.0, 0.2, 0.1, yaw), [mount], rng)[0]
     est = AxisEstimator()
     full, _ = reference_downsample([(encode(view.points, "f"), mount.R_base_optical, mount.t_base_optical)], est)
-    lazy = LazyVoxelCloud([view], 0.05, np.zeros(3), 5.0, 4)
+    lazy = LazyVoxelCloud([view], 0.05, np.zeros(3), 5.0, block)
     F, D = np.array([1.0, 0.0, 0.0]), np.array([1.25, 1.5, 1.75])
     lazy.add_slabs(F, D, 0.1)
     ball = np.array([[1.5, 0.5, 0.0]])

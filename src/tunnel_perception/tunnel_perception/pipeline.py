@@ -86,9 +86,12 @@ PERCEPTION_PARAMS = ParamSet(
         Param("normal_k", 12, "points of the neighbourhood whose PCA gives a surface normal", at_least=3),
         Param("push_margin", 0.1, "step 6 moves an invalid point by d_safe - d_g,i + push_margin", "m",
               greater_than=0.0),
-        Param("pixel_stride", 0, "organized clouds: sample every n-th row/column before voxelising "
+        Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
               "(0 = auto from sample_columns, 1 = every pixel)", at_least=0),
-        Param("sample_columns", 160, "auto pixel_stride: about this many lattice columns per image", at_least=8),
+        Param("sample_columns", 160, "simple, auto pixel_stride: about this many lattice columns per image",
+              at_least=8),
+        Param("block_columns", 80, "robust: organized clouds are cut into square pixel blocks, about this many "
+              "across the image (D435 640 px: 8 px blocks); whole blocks go into W_s", at_least=1),
         Param("min_speed", 0.1, "below this speed the heading F is the body x axis instead of the velocity", "m/s",
               at_least=0.0),
         Param("k_nearest", 30, "simple: points nearest to c averaged into G_a", at_least=1),
@@ -185,7 +188,7 @@ class AxisEstimator:
         F = heading_from(velocity, p["min_speed"])
         if p["algorithm"] == "robust":
             width = max((v.points.shape[1] for v in views if v.points.ndim == 3 and v.points.shape[0] > 1), default=1)
-            block = p["pixel_stride"] or auto_stride(width, p["sample_columns"])
+            block = auto_stride(width, p["block_columns"])
             source: Any = LazyVoxelCloud(views, p["voxel_size"], self.c, p["max_range"], block,
                                          expected=self._voxels)
         else:
