@@ -128,6 +128,10 @@ def bench_graph_latency() -> list[BenchResult]:
     for q in (50, 95, 99):
         rows.append(BenchResult("graph", f"cloud stamp -> setpoint p{q}", float(np.percentile(lat_sp_ms, q)), "ms",
                                 "p95 <= 50 ms" if q == 95 else "", note if q == 50 else ""))
+    lat_in_ms = np.array([a - st for a, st in seen["arrivals"] if measure_from <= a <= measure_to]) * 1e3
+    rows.append(BenchResult("graph", "cloud stamp -> perception_node arrival p50 / p95",
+                            float(np.percentile(lat_in_ms, 50)), "ms", "",
+                            f"p95 {np.percentile(lat_in_ms, 95):.1f} ms; publish + DDS (its heartbeat)"))
     lat_axis_ms = np.array([a - st for a, st in axes if measure_from <= a <= measure_to]) * 1e3
     rows.append(BenchResult("graph", "cloud stamp -> /perception/axis p50 / p95", float(np.percentile(lat_axis_ms, 50)),
                             "ms", "", f"p95 {np.percentile(lat_axis_ms, 95):.1f} ms; DDS + perception"))
@@ -145,14 +149,17 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
     stamp) of axes and goals) and setpoint stamps, written to ``out`` (JSON) at the end."""
     import rclpy
     from geometry_msgs.msg import PoseStamped
-    from std_msgs.msg import String
+    from std_msgs.msg import Header, String
 
     rclpy.init()
     node = rclpy.create_node("bench_graph_observer")
     axes: list[tuple[float, float]] = []
+    arrivals: list[tuple[float, float]] = []  # heartbeats: clouds arriving at perception_node
     goals: list[tuple[float, float]] = []
     setpoints: list[float] = []
     state = {"mission": ""}
+    node.create_subscription(Header, "/perception/heartbeat",
+                             lambda m: arrivals.append((time.time(), stamp_to_seconds(m.stamp))), SENSOR_QOS)
     node.create_subscription(PoseStamped, "/perception/axis",
                              lambda m: axes.append((time.time(), stamp_to_seconds(m.header.stamp))), COMMAND_QOS)
     node.create_subscription(PoseStamped, "/navigation/goal",
@@ -169,7 +176,7 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
                 window = (time.time() + settle_s, time.time() + settle_s + window_s)
             if window is not None and time.time() > window[1] + 0.2:
                 tmp = out.with_suffix(".tmp")
-                tmp.write_text(json.dumps({"axes": axes, "goals": goals, "setpoints": setpoints,
+                tmp.write_text(json.dumps({"axes": axes, "arrivals": arrivals, "goals": goals, "setpoints": setpoints,
                                            "window": window}))
                 tmp.replace(out)  # whole or absent: the bench waits for it
                 return

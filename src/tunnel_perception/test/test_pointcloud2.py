@@ -15,6 +15,7 @@ from tunnel_perception.pointcloud2 import (
     UINT32,
     CloudFormatError,
     CloudLayout,
+    cloud_from_cdr,
     decode,
     decode_buffer,
     decode_organized,
@@ -183,3 +184,54 @@ def test_encode_rejects_bad_shapes():
     assert decode_buffer(data, layout).shape == (0, 3)
     buf = array.array("B")
     assert decode_buffer(buf, layout).shape == (0, 3)
+
+
+@pytest.mark.parametrize("shape", [(48, 3), (6, 8, 3), (0, 3)])
+@pytest.mark.parametrize("frame", ["front_optical", "", "kamera_\u00e9"])
+def test_cdr_clouds_read_as_rclpy_serialises_them(pts, shape, frame):
+    """cloud_from_cdr of rclpy's serialization: the same header, layout and points, ``data`` a
+    view of the bytes (the zero-copy path of decode_view applies)."""
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import serialize_message
+
+    points = pts[: int(np.prod(shape[:-1]))].reshape(shape)
+    msg = encode(points, frame, Time(sec=1_700_000_123, nanosec=456_789),
+                 extra={"intensity": np.arange(points.size // 3, dtype=np.float32)})
+    raw = serialize_message(msg)
+    got = cloud_from_cdr(raw)
+    assert (got.sec, got.nanosec, got.frame_id) == (1_700_000_123, 456_789, frame)
+    assert layout_of(got) == layout_of(msg)
+    assert got.is_dense == msg.is_dense and bytes(got.data) == bytes(msg.data)
+    np.testing.assert_array_equal(decode_view(got), decode_view(msg))
+    if points.size:
+        assert np.shares_memory(decode_view(got), np.frombuffer(raw, np.uint8))
+
+
+def test_cdr_fuzzing_never_lets_another_exception_escape(pts):
+    """1,000 truncated, bit-flipped and random CDR buffers: a cloud or CloudFormatError."""
+    from rclpy.serialization import serialize_message
+
+    rng = np.random.default_rng(7)
+    good = bytearray(serialize_message(encode(pts, "front_optical")))
+    outcomes = {"ok": 0, "rejected": 0}
+    for i in range(1000):
+        raw = bytearray(good)
+        kind = i % 4
+        if kind == 0:
+            raw = raw[: int(rng.integers(0, len(raw)))]
+        elif kind == 1:
+            for _ in range(int(rng.integers(1, 6))):
+                raw[int(rng.integers(0, 120))] ^= 1 << int(rng.integers(0, 8))
+        elif kind == 2:
+            raw = bytearray(rng.integers(0, 256, int(rng.integers(0, 300)), dtype=np.uint8).tobytes())
+            if rng.random() < 0.5 and len(raw) >= 2:
+                raw[0:2] = b"\x00\x01"
+        try:
+            cloud = cloud_from_cdr(bytes(raw))
+            decode_view(cloud)
+            outcomes["ok"] += 1
+        except CloudFormatError:
+            outcomes["rejected"] += 1
+    assert outcomes["ok"] >= 250 and outcomes["rejected"] >= 400, outcomes
+    with pytest.raises(CloudFormatError):
+        cloud_from_cdr(None)

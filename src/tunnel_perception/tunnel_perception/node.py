@@ -26,8 +26,11 @@ any mission state (replay, benches, a bare graph) the counter always runs.
 
 A malformed cloud is dropped on arrival, so it never displaces the camera's last good cloud.
 
+The clouds are taken raw (their CDR bytes) and read in place (:func:`tunnel_perception.pointcloud2.cloud_from_cdr`):
+rclpy's deserialization would copy every cloud twice more (into a C message, then a Python one).
+
 Publishes ``/perception/heartbeat`` (std_msgs/Header: the header of every cloud that arrives,
-on arrival; control_node's "the clouds are alive"), ``/perception/axis`` (only when valid,
+on arrival, bad layouts included; control_node's "the clouds are alive"), ``/perception/axis`` (only when valid,
 stamped with the newest merged cloud's stamp),
 ``/perception/terminated`` (std_msgs/Bool, latched; false at start, true once the step-9 counter
 reaches k, and it stays true), ``/perception/debug/points``, ``/perception/debug/sections`` and
@@ -43,6 +46,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
@@ -64,7 +68,7 @@ from tunnel_navigation.params import Param, ParamSet
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.messages import axis_pose, candidate_markers, sections_cloud
 from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
-from tunnel_perception.pointcloud2 import CloudFormatError, decode_view
+from tunnel_perception.pointcloud2 import CdrCloud, CloudFormatError, cloud_from_cdr, decode_view
 from tunnel_perception.rig import CAMERAS_PARAM, CameraMount, camera_param_set, mounts_from_parameters
 
 NODE_PARAMS = ParamSet("perception_node", (
@@ -93,7 +97,8 @@ RATE_SLACK = 0.8
 
 @dataclass
 class _Latest:
-    msg: PointCloud2 | None = None
+    msg: CdrCloud | None = None
+    header: Header | None = None  # msg's, as a message
     received: float = -np.inf  # node clock seconds
     arrived: float = -np.inf  # time.monotonic()
     processed: bool = True
@@ -119,8 +124,10 @@ class PerceptionNode(Node):
         self._attitude: tuple[float, np.ndarray] | None = None  # (received, R_map_base)
 
         for m in self.mounts:
-            self.create_subscription(PointCloud2, m.topic, lambda msg, name=m.name: self._on_cloud(name, msg),
-                                     SENSOR_QOS)
+            # raw: the CDR bytes, read in place (cloud_from_cdr) instead of two more copies of the
+            # cloud into a C message and a Python one
+            self.create_subscription(PointCloud2, m.topic, lambda raw, name=m.name: self._on_cloud(name, raw),
+                                     SENSOR_QOS, raw=True)
         self.create_subscription(TwistStamped, "/vehicle/velocity", self._on_velocity, SENSOR_QOS)
         self.create_subscription(PoseStamped, "/vehicle/pose", self._on_pose, SENSOR_QOS)
         self.mission: str | None = None
@@ -143,8 +150,15 @@ class PerceptionNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_cloud(self, name: str, msg: PointCloud2) -> None:
-        self.heartbeat_pub.publish(msg.header)  # first: the clouds are alive, whatever they hold
+    def _on_cloud(self, name: str, raw: bytes) -> None:
+        try:
+            msg = cloud_from_cdr(raw)
+        except CloudFormatError as exc:
+            self.counts["malformed"] += 1
+            self._warn("malformed", f"camera {name}: dropping bytes that are not a PointCloud2: {exc}")
+            return
+        header = Header(stamp=Time(sec=msg.sec, nanosec=msg.nanosec), frame_id=msg.frame_id)
+        self.heartbeat_pub.publish(header)  # first: the clouds are alive, whatever they hold
         try:
             decode_view(msg)  # a zero-copy layout check (microseconds)
         except CloudFormatError as exc:
@@ -152,7 +166,8 @@ class PerceptionNode(Node):
             self._warn("malformed", f"camera {name}: dropping a malformed PointCloud2: {exc}")
             return
         slot = self.latest[name]
-        slot.msg, slot.received, slot.arrived, slot.processed = msg, self._now(), time.monotonic(), False
+        slot.msg, slot.header = msg, header
+        slot.received, slot.arrived, slot.processed = self._now(), time.monotonic(), False
         self._process_if_due()
 
     def _process_if_due(self) -> None:
@@ -206,7 +221,7 @@ class PerceptionNode(Node):
         fresh = [(m, self.latest[m.name]) for m in self.mounts if self.latest[m.name].msg is not None]
         if not fresh:
             return [], None
-        stamps = {m.name: stamp_to_seconds(s.msg.header.stamp) for m, s in fresh}
+        stamps = {m.name: stamp_to_seconds(s.header.stamp) for m, s in fresh}
         newest = max(stamps.values())
         views, stamp, best = [], None, -np.inf
         for m, slot in fresh:
@@ -215,10 +230,10 @@ class PerceptionNode(Node):
                 if not slot.processed:
                     self.counts["not_merged"] += 1
                 continue
-            if msg.header.frame_id != m.frame:
+            if msg.frame_id != m.frame:
                 if not slot.processed:
                     self.counts["wrong_frame"] += 1
-                    self._warn("frame", f"camera {m.name}: dropping a cloud in frame '{msg.header.frame_id}' "
+                    self._warn("frame", f"camera {m.name}: dropping a cloud in frame '{msg.frame_id}' "
                                f"(expected '{m.frame}')")
                 slot.processed = True
                 continue
@@ -233,7 +248,7 @@ class PerceptionNode(Node):
                 continue
             views.append(CloudView(pts, m.R_base_optical, m.t_base_optical))
             if stamps[m.name] > best:
-                best, stamp = stamps[m.name], msg.header.stamp
+                best, stamp = stamps[m.name], slot.header.stamp
         return views, stamp
 
     def process(self) -> None:

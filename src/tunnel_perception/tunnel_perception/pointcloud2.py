@@ -19,6 +19,7 @@ and nothing else; perception_node drops it with a throttled warning and counts i
 from __future__ import annotations
 
 import array
+import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -171,6 +172,104 @@ def decode_view(msg: Any) -> np.ndarray:
     """(height, width, 3) float32 x, y, z without copying when possible; non-finite points are
     NOT removed (the perception pipeline's range crop drops them). For the hot path."""
     return xyz_image(msg.data if hasattr(msg, "data") else None, layout_of(msg))
+
+
+@dataclass(frozen=True)
+class CdrField:
+    """A sensor_msgs/PointField read from CDR."""
+
+    name: str
+    offset: int
+    datatype: int
+    count: int
+
+
+@dataclass(frozen=True)
+class CdrCloud:
+    """A PointCloud2 read from its CDR bytes (a raw rclpy subscription): the header's stamp and
+    frame, the attributes :func:`layout_of` reads, and ``data`` as a view of the bytes."""
+
+    sec: int
+    nanosec: int
+    frame_id: str
+    height: int
+    width: int
+    fields: tuple[CdrField, ...]
+    is_bigendian: bool
+    point_step: int
+    row_step: int
+    data: memoryview
+    is_dense: bool
+
+
+class _CdrReader:
+    """Plain CDR (XCDR1) reading with its alignment rule: a primitive of n bytes starts at a
+    multiple of n counted from the end of the 4-byte encapsulation header."""
+
+    def __init__(self, raw: memoryview):
+        if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1):
+            raise CloudFormatError("not a CDR message (encapsulation header)")
+        self.raw, self.pos = raw, 4
+        self.end = "<" if raw[1] == 1 else ">"
+
+    def _take(self, fmt: str, size: int) -> Any:
+        self.pos += -(self.pos - 4) % size
+        if self.pos + size > len(self.raw):
+            raise CloudFormatError("CDR message ends early")
+        (value,) = struct.unpack_from(self.end + fmt, self.raw, self.pos)
+        self.pos += size
+        return value
+
+    def u8(self) -> int:
+        return self._take("B", 1)
+
+    def u32(self) -> int:
+        return self._take("I", 4)
+
+    def i32(self) -> int:
+        return self._take("i", 4)
+
+    def octets(self) -> memoryview:
+        n = self.u32()
+        if self.pos + n > len(self.raw):
+            raise CloudFormatError(f"CDR sequence of {n} bytes runs past the message")
+        out = self.raw[self.pos:self.pos + n]
+        self.pos += n
+        return out
+
+    def string(self) -> str:
+        b = self.octets()
+        if len(b) == 0 or b[-1] != 0:
+            raise CloudFormatError("CDR string without its terminating NUL")
+        try:
+            return bytes(b[:-1]).decode()
+        except UnicodeDecodeError as exc:
+            raise CloudFormatError(f"CDR string is not UTF-8: {exc}") from None
+
+
+#: More fields than this in one cloud is a corrupt header (real clouds have 3-10).
+MAX_FIELDS = 1000
+
+
+def cloud_from_cdr(raw: Any) -> CdrCloud:
+    """A PointCloud2 from its CDR serialization (what a ``raw=True`` subscription or a bag
+    holds), ``data`` a view of ``raw`` (no copy). Raises CloudFormatError, nothing else."""
+    try:
+        view = memoryview(raw).cast("B")
+    except (TypeError, ValueError) as exc:
+        raise CloudFormatError(f"not a byte buffer: {exc}") from None
+    r = _CdrReader(view)
+    sec, nanosec, frame_id = r.i32(), r.u32(), r.string()
+    height, width = r.u32(), r.u32()
+    n_fields = r.u32()
+    if n_fields > MAX_FIELDS:
+        raise CloudFormatError(f"{n_fields} fields")
+    fields = tuple(CdrField(r.string(), r.u32(), r.u8(), r.u32()) for _ in range(n_fields))
+    is_bigendian = bool(r.u8())
+    point_step, row_step = r.u32(), r.u32()
+    data = r.octets()
+    is_dense = bool(r.u8())
+    return CdrCloud(sec, nanosec, frame_id, height, width, fields, is_bigendian, point_step, row_step, data, is_dense)
 
 
 def encode_buffer(points: np.ndarray, extra: Mapping[str, np.ndarray] | None = None) -> tuple[CloudLayout, bytes]:
