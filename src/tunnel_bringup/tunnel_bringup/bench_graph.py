@@ -132,6 +132,10 @@ def bench_graph_latency() -> list[BenchResult]:
     rows.append(BenchResult("graph", "cloud stamp -> perception_node arrival p50 / p95",
                             float(np.percentile(lat_in_ms, 50)), "ms", "",
                             f"p95 {np.percentile(lat_in_ms, 95):.1f} ms; publish + DDS (its heartbeat)"))
+    est = seen.get("estimate", {})
+    if "latency_ms_p50" in est:
+        rows.append(BenchResult("graph", "perception_node estimate p50 / p99", float(est["latency_ms_p50"]), "ms", "",
+                                f"p99 {float(est['latency_ms_p99']):.1f} ms; its status, the last 200 clouds"))
     lat_axis_ms = np.array([a - st for a, st in axes if measure_from <= a <= measure_to]) * 1e3
     rows.append(BenchResult("graph", "cloud stamp -> /perception/axis p50 / p95", float(np.percentile(lat_axis_ms, 50)),
                             "ms", "", f"p95 {np.percentile(lat_axis_ms, 95):.1f} ms; DDS + perception"))
@@ -148,6 +152,7 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
     """The observer: from AUTONOMOUS + ``settle_s``, ``window_s`` of arrivals ((wall time, cloud
     stamp) of axes and goals) and setpoint stamps, written to ``out`` (JSON) at the end."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Header, String
 
@@ -158,6 +163,11 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
     goals: list[tuple[float, float]] = []
     setpoints: list[float] = []
     state = {"mission": ""}
+    estimate: dict[str, str] = {}  # perception_node's own estimate latency, from its status
+
+    def on_status(m: DiagnosticStatus) -> None:
+        if window is not None and time.time() <= window[1]:
+            estimate.update({kv.key: kv.value for kv in m.values if kv.key.startswith("latency_ms")})
     node.create_subscription(Header, "/perception/heartbeat",
                              lambda m: arrivals.append((time.time(), stamp_to_seconds(m.stamp))), SENSOR_QOS)
     node.create_subscription(PoseStamped, "/perception/axis",
@@ -167,6 +177,7 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
     node.create_subscription(PoseStamped, "/control/setpoint",
                              lambda m: setpoints.append(stamp_to_seconds(m.header.stamp)), COMMAND_QOS)
     node.create_subscription(String, "/control/mission_state", lambda m: state.update(mission=m.data), LATCHED_QOS)
+    node.create_subscription(DiagnosticStatus, "/perception_node/status", on_status, COMMAND_QOS)
     window: tuple[float, float] | None = None
     deadline = time.monotonic() + timeout_s
     try:
@@ -176,8 +187,8 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
                 window = (time.time() + settle_s, time.time() + settle_s + window_s)
             if window is not None and time.time() > window[1] + 0.2:
                 tmp = out.with_suffix(".tmp")
-                tmp.write_text(json.dumps({"axes": axes, "arrivals": arrivals, "goals": goals, "setpoints": setpoints,
-                                           "window": window}))
+                tmp.write_text(json.dumps({"axes": axes, "arrivals": arrivals, "estimate": estimate, "goals": goals,
+                                           "setpoints": setpoints, "window": window}))
                 tmp.replace(out)  # whole or absent: the bench waits for it
                 return
     finally:
