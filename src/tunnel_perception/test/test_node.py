@@ -178,39 +178,40 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
 
 
 def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
-    """rate_hz = 0.05: its timer first ticks 20 s after the start, and the next estimate may start
-    16 s (RATE_SLACK / rate_hz) after one. The first cloud is processed when it arrives; the clouds
-    that follow within those 16 s are not."""
+    """rate_hz = 0.05: the budget holds BURST estimates and gains one every 20 s. The first clouds
+    are processed when they arrive; after BURST of them the clouds of the next seconds are not."""
+    from tunnel_perception.node import BURST
+
     h = graph({"rate_hz": "0.05"}, ["front"])
     started = time.monotonic()
     front = make_mount("front")
     cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
-    assert wait_for(lambda: len(h.axes) >= 1, 10.0, lambda: h.cloud_pubs["front"].publish(cloud)), \
-        "no /perception/axis before the first timer tick"
+    assert wait_for(lambda: len(h.axes) >= BURST, 10.0, lambda: h.cloud_pubs["front"].publish(cloud)), \
+        "the first clouds were not processed on arrival"
     for _ in range(15):  # 3 s more clouds at ~5 Hz
         h.cloud_pubs["front"].publish(cloud)
         time.sleep(0.2)
-    assert time.monotonic() - started < 16.0  # still inside the first estimate's 16 s
-    assert len(h.axes) == 1, len(h.axes)
+    assert time.monotonic() - started < 16.0  # the next token is 20 s away
+    assert len(h.axes) == BURST, len(h.axes)
 
 
-def test_a_cloud_skipped_on_arrival_is_processed_when_no_newer_one_follows(graph):
-    """rate_hz = 1: a second cloud 0.3 s after the first is too early; when the camera then stops,
-    the timer processes it once it has been the newest for a period."""
+def test_a_cloud_that_finds_no_token_is_processed_when_one_comes(graph):
+    """rate_hz = 1: three clouds 0.1 s apart after a quiet spell: two are processed on arrival
+    (the burst), the third when the next token comes (~0.8 s later), and nothing after that."""
     h = graph({"rate_hz": "1.0"}, ["front"])
     front = make_mount("front")
     cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
     assert wait_for(lambda: len(h.axes) >= 1, 10.0, lambda: h.cloud_pubs["front"].publish(cloud))
     before = -1
-    while before != len(h.axes):  # until the loop's last cloud is handled and 2 s have passed since
+    while before != len(h.axes):  # until the loop's last cloud is handled and the bucket is full again
         before = len(h.axes)
-        time.sleep(2.0)
-    h.cloud_pubs["front"].publish(cloud)
-    time.sleep(0.3)
-    h.cloud_pubs["front"].publish(cloud)  # too early after the one before: skipped on arrival ...
-    assert wait_for(lambda: len(h.axes) >= before + 2, 5.0), (before, len(h.axes))  # ... then taken
+        time.sleep(2.5)
+    for _ in range(3):
+        h.cloud_pubs["front"].publish(cloud)
+        time.sleep(0.1)
+    assert wait_for(lambda: len(h.axes) >= before + 3, 5.0), (before, len(h.axes))
     time.sleep(1.5)
-    assert len(h.axes) == before + 2  # once
+    assert len(h.axes) == before + 3  # the waiting cloud once, no stale repeats
 
 
 def test_bad_clouds_are_dropped_counted_and_empty_ones_terminate(graph):

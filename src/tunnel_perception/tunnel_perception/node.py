@@ -3,11 +3,12 @@
 Subscribes ``<camera>.topic`` (sensor_msgs/PointCloud2, SENSOR_QOS) for every camera in the
 ``cameras`` parameter and keeps only the newest message of each (no queue, no backlog). A new
 cloud is processed on arrival (no wait for a timer tick: that would add up to a period of
-latency) unless the previous estimate started less than ``RATE_SLACK / rate_hz`` ago, so
-``rate_hz`` (paper: 2-10 Hz) is the most estimates per second. A cloud that came too early is
-skipped when a newer one follows; a timer at ``rate_hz`` processes it only when it is still the
-newest a period after its arrival (the camera slowed down or stopped), never a stale cloud while
-fresh ones arrive.
+latency) when the rate budget allows: a token bucket refilled at ``rate_hz`` (paper: 2-10 Hz)
+holding at most ``BURST`` estimates, so ``rate_hz`` is the most estimates per second on average
+and a camera at ``rate_hz`` whose clouds arrive unevenly (DDS, load) still has every cloud
+processed. A cloud that finds the bucket empty waits for the next token (a one-shot timer) and is
+processed then unless a newer one arrived meanwhile (which takes its place): never a stale cloud
+while fresh ones arrive.
 The clouds of all cameras whose stamps are within ``max_age`` of the newest are merged in
 base_link with their static transforms (parameters, see :mod:`tunnel_perception.rig`), and the
 estimator (:class:`tunnel_perception.pipeline.AxisEstimator`) runs on them.
@@ -90,9 +91,9 @@ NODE_PARAMS = ParamSet("perception_node", (
 ))
 
 
-#: A cloud that arrives this fraction of a period after the previous estimate is processed at once
-#: (a camera at exactly rate_hz jitters around the period).
-RATE_SLACK = 0.8
+#: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
+#: around its period, and a cloud that comes early must not be skipped for it.
+BURST = 2.0
 
 
 @dataclass
@@ -100,7 +101,6 @@ class _Latest:
     msg: CdrCloud | None = None
     header: Header | None = None  # msg's, as a message
     received: float = -np.inf  # node clock seconds
-    arrived: float = -np.inf  # time.monotonic()
     processed: bool = True
 
 
@@ -139,8 +139,8 @@ class PerceptionNode(Node):
         self.sections_pub = self.create_publisher(PointCloud2, "/perception/debug/sections", SENSOR_QOS)
         self.term_pub.publish(Bool(data=False))
         self.status = StatusPublisher(self, self._status)
-        self._last_run = -np.inf  # time.monotonic() of the last estimate's start
-        self.timer = self.create_timer(1.0 / values["rate_hz"], self._process_left_over)
+        self._tokens, self._refilled = BURST, time.monotonic()  # the rate budget (token bucket)
+        self._retry: Any = None  # one-shot timer: a waiting cloud's next token
         self.get_logger().info(
             f"{values['algorithm']} pipeline at {values['rate_hz']:g} Hz on "
             + ", ".join(f"{m.name} ({m.topic})" for m in self.mounts))
@@ -167,19 +167,28 @@ class PerceptionNode(Node):
             return
         slot = self.latest[name]
         slot.msg, slot.header = msg, header
-        slot.received, slot.arrived, slot.processed = self._now(), time.monotonic(), False
+        slot.received, slot.processed = self._now(), False
         self._process_if_due()
 
     def _process_if_due(self) -> None:
-        """An estimate now unless the last one is more recent than the rate allows."""
-        if time.monotonic() - self._last_run >= RATE_SLACK / self.p["rate_hz"]:
+        """An estimate now if a cloud waits and the rate budget has a token; else a one-shot timer
+        for the next token."""
+        if all(s.processed for s in self.latest.values()):
+            return
+        rate, now = self.p["rate_hz"], time.monotonic()
+        self._tokens = min(BURST, self._tokens + (now - self._refilled) * rate)
+        self._refilled = now
+        if self._tokens >= 1.0 - 1e-9:  # (a timer may fire a hair early)
+            self._tokens = max(0.0, self._tokens - 1.0)
             self.process()
+        elif self._retry is None:
+            self._retry = self.create_timer((1.0 - self._tokens) / rate, self._on_retry)
 
-    def _process_left_over(self) -> None:
-        """Timer: a cloud skipped on arrival that no newer one followed for a period."""
-        waiting = [s.arrived for s in self.latest.values() if not s.processed and s.msg is not None]
-        if waiting and time.monotonic() - max(waiting) >= 1.0 / self.p["rate_hz"]:
-            self._process_if_due()
+    def _on_retry(self) -> None:
+        self._retry.cancel()
+        self.destroy_timer(self._retry)
+        self._retry = None
+        self._process_if_due()
 
     def _on_mission(self, msg: String) -> None:
         self.mission = msg.data
@@ -255,7 +264,6 @@ class PerceptionNode(Node):
         """One estimate on the newest clouds, if any camera has a new one."""
         if all(s.processed for s in self.latest.values()):
             return
-        self._last_run = time.monotonic()
         views, stamp = self._views()
         for s in self.latest.values():
             s.processed = True
