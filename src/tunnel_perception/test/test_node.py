@@ -159,7 +159,15 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
         for name, (m, p) in halves.items():
             h.cloud_pubs[name].publish(encode((p - m.t_base_optical) @ m.R_base_optical, m.frame, stamp))
 
-    assert wait_for(lambda: len(h.axes) >= 3, 25.0, publish), "no /perception/axis"
+    def velocity_known() -> bool:  # the node has matched and heard the vehicle topics
+        with h.lock:
+            return bool(h.status) and {kv.key: kv.value for kv in h.status[-1].values}["velocity_known"] == "True"
+
+    # clouds are processed on arrival: before the vehicle topics are matched, F is the body x axis
+    assert wait_for(velocity_known, 25.0, lambda: h.vehicle(yaw, v_map)), "the node never knew the velocity"
+    with h.lock:
+        n = len(h.axes)
+    assert wait_for(lambda: len(h.axes) >= n + 3, 25.0, publish), "no /perception/axis"
     with h.lock:
         axis = h.axes[-1]
     assert axis.header.frame_id == "base_link"
