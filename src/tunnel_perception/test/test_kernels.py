@@ -194,13 +194,11 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
 def test_knn_in_ball_is_the_exact_k_nearest(n, k, spread):
     """Against a full sort, for queries near ``around`` (the ball starts small enough to need
     growing when they are spread out) and a cloud smaller than k."""
-    from tunnel_perception.neighbours import BruteForceIndex, local_knn
-
     rng = np.random.default_rng(n + k)
     pts = rng.normal(size=(n, 3))
     around = pts[0] + 0.01
     at = around + rng.normal(scale=spread, size=(9, 3))
-    got = local_knn(BruteForceIndex(pts), around, at, k)
+    got = kernels.knn_in_ball(pts, around, at, k)
     assert got.shape == (9, min(k, n))
     for q, row in zip(at, got, strict=True):
         d = np.linalg.norm(pts - q, axis=1)

@@ -1,6 +1,9 @@
 """Compiled (numba) kernels of the robust pipeline: step 1's voxelisation
-(:mod:`tunnel_perception.voxel_cloud`), the selection of the blocks near the balls of steps 5-7
-(:func:`blocks_near_balls`) and step 6's k-nearest search (:func:`knn_in_ball`).
+(:func:`accumulate_image_blocks`, :func:`voxel_centroids`; :mod:`tunnel_perception.voxel_cloud`),
+the block selection of steps 3-7 (:func:`block_boxes`, :func:`blocks_near_slabs`,
+:func:`blocks_near_balls`), the clearances of steps 5 and 7 (:func:`nearest_distances`) and
+step 6's neighbours and normals (:func:`knn_in_ball`, :func:`oriented_normals`,
+:func:`mean_normal_near`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
@@ -183,7 +186,7 @@ def rehash(tkeys, tidx, dkeys, dacc, n, cap):
 def knn_in_ball(points, around, at, k):
     """(len(at), k) indices of the k points of ``points`` ((N, 3) float64) nearest to each row of
     ``at`` (points near ``around``), nearest first; exact: the search ball around ``around`` is
-    grown until it holds every query's k-nearest ball (:func:`tunnel_perception.neighbours.local_knn`)."""
+    grown until it holds every query's k-nearest ball."""
     n = points.shape[0]
     k = min(k, n)
     d2 = np.empty(n)
@@ -338,6 +341,25 @@ def oriented_normals(points, nb, viewpoint):
 
 
 @numba.njit(cache=True, nogil=True)
+def mean_normal_near(points, g, nearest_k, normal_k, viewpoint):
+    """Step 6's direction at an invalid point g: the mean of the oriented PCA normals
+    (:func:`oriented_normals`, ``normal_k`` neighbours each) of its ``nearest_k`` nearest points
+    of W_s ((N, 3) float64, N >= 1), and the index of the nearest one."""
+    q = np.empty((1, 3))
+    q[0, 0], q[0, 1], q[0, 2] = g[0], g[1], g[2]
+    idx = knn_in_ball(points, q[0], q, nearest_k)[0]
+    at = np.empty((idx.size, 3))
+    for i in range(idx.size):
+        at[i, 0], at[i, 1], at[i, 2] = points[idx[i], 0], points[idx[i], 1], points[idx[i], 2]
+    normals = oriented_normals(points, knn_in_ball(points, at[0], at, normal_k), viewpoint)
+    mean = np.zeros(3)
+    for i in range(idx.size):
+        for a in range(3):
+            mean[a] += normals[i, a]
+    return mean / idx.size, idx[0]
+
+
+@numba.njit(cache=True, nogil=True)
 def block_boxes(corners, centres, members):
     """The sample boxes of steps 5-7's block selection: min and max per axis over each block's
     four corner samples ((3, bh+1, bw+1)) and centre sample ((3, bh, bw)), ignoring samples
@@ -419,7 +441,7 @@ def new_table(cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 _WARM: float | None = None
 #: Every kernel (for the test that none compiles after :func:`warm_up`).
 COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_balls, gather_columns, voxel_centroids,
-            nearest_distances, oriented_normals, block_boxes, blocks_near_slabs)
+            nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs)
 
 
 def warm_up() -> float:
@@ -456,6 +478,7 @@ def warm_up() -> float:
     cloud = np.arange(12, dtype=np.float64).reshape(4, 3)
     nb = knn_in_ball(cloud, cloud[0], np.ascontiguousarray(cloud[:2]), 3)
     oriented_normals(cloud, nb, np.zeros(3))
+    mean_normal_near(cloud, np.ascontiguousarray(cloud[1]), 3, 3, np.zeros(3))
     nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
     table = new_table(16)
     n = add_sums(np.arange(3, dtype=np.int64), np.ones((3, 3)), np.ones(3), *table, 0)

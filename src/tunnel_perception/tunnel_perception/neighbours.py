@@ -19,6 +19,9 @@ from tunnel_perception import kernels
 
 #: normals(indices into W_s) -> (len, 3) unit normals oriented toward the vehicle (free space)
 NormalsFn = Callable[[np.ndarray], np.ndarray]
+#: mean_normal(g, k) -> (the mean of the oriented normals of g's k nearest points of W_s, the
+#: index of the nearest one): step 6's direction
+MeanNormalFn = Callable[[np.ndarray, int], tuple[np.ndarray, int]]
 
 
 class BruteForceIndex:
@@ -45,28 +48,26 @@ class BruteForceIndex:
         return kernels.nearest_distances(self.points, np.ascontiguousarray(np.atleast_2d(queries), dtype=np.float64))
 
 
-def local_knn(index: BruteForceIndex, around: np.ndarray, at: np.ndarray, k: int) -> np.ndarray:
-    """(len(at), k) indices of the k nearest points of W_s to each point of ``at`` (points near
-    ``around``), nearest first, found in a ball around ``around`` only: exact, because the ball
-    is grown until it contains every query's k-nearest ball (compiled:
-    :func:`tunnel_perception.kernels.knn_in_ball`)."""
-    at = np.ascontiguousarray(np.atleast_2d(at), dtype=np.float64)
-    if len(index) == 0 or k <= 0:
-        return np.empty((at.shape[0], 0), dtype=np.int64)
-    return kernels.knn_in_ball(index.points, np.ascontiguousarray(around, dtype=np.float64).reshape(3), at, int(k))
+def lazy_mean_normal(index: BruteForceIndex, normal_k: int, viewpoint: np.ndarray) -> MeanNormalFn:
+    """Step 6's mean normal computed on demand, at the requested point only: the PCA normals
+    (``normal_k`` nearest neighbours each) of its k nearest points of W_s, oriented toward the
+    viewpoint, averaged (compiled: :func:`tunnel_perception.kernels.mean_normal_near`)."""
+    view = np.asarray(viewpoint, dtype=np.float64).reshape(3)
+
+    def mean_normal(g: np.ndarray, k: int) -> tuple[np.ndarray, int]:
+        n, nearest = kernels.mean_normal_near(index.points, np.ascontiguousarray(g, dtype=np.float64).reshape(3),
+                                              int(k), int(normal_k), view)
+        return n, int(nearest)
+
+    return mean_normal
 
 
-def lazy_normals(index: BruteForceIndex, normal_k: int, viewpoint: np.ndarray) -> NormalsFn:
-    """Normals computed on demand for the requested points only, by PCA of their
-    ``normal_k`` nearest neighbours in W_s, oriented toward the viewpoint (compiled:
-    :func:`tunnel_perception.kernels.oriented_normals`)."""
+def mean_normal_from(index: BruteForceIndex, normals: NormalsFn) -> MeanNormalFn:
+    """Step 6's mean normal from normals given for every point of W_s (the reference pipeline's
+    whole-cloud normals): the mean over the k nearest points, and the nearest one."""
 
-    def normals(idx: np.ndarray) -> np.ndarray:
-        idx = np.asarray(idx, dtype=np.int64)
-        if idx.size == 0:
-            return np.empty((0, 3))
-        at = index.points[idx]
-        nb = local_knn(index, at[0], at, normal_k)
-        return kernels.oriented_normals(index.points, nb, np.asarray(viewpoint, dtype=np.float64))
+    def mean_normal(g: np.ndarray, k: int) -> tuple[np.ndarray, int]:
+        _, idx = index.nearest(g, k)
+        return normals(idx).mean(axis=0), int(idx[0])
 
-    return normals
+    return mean_normal

@@ -29,7 +29,7 @@ import numpy as np
 from tunnel_navigation.params import Param, ParamSet, require, strictly_increasing
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points, voxel_downsample
-from tunnel_perception.neighbours import NormalsFn, lazy_normals
+from tunnel_perception.neighbours import NormalsFn, lazy_mean_normal, mean_normal_from
 from tunnel_perception.robust import Candidate, robust_axis, step2_section_distances, step9_counter
 from tunnel_perception.simple import simple_axis
 from tunnel_perception.voxel_cloud import LazyVoxelCloud, StaticCloud
@@ -193,7 +193,7 @@ class AxisEstimator:
                                          expected=self._voxels)
         else:
             source = StaticCloud(self.lattice_downsampled(views))
-        result = self._run(source, F, lambda index: lazy_normals(index, p["normal_k"], self.c))
+        result = self._run(source, F, lambda index: lazy_mean_normal(index, p["normal_k"], self.c))
         self._voxels = result.n_points
         result.latency_s = time.perf_counter() - t0
         return result
@@ -202,8 +202,8 @@ class AxisEstimator:
         """Steps 2-9 on an already downsampled cloud W_s (the reference pipeline's entry).
         ``normals`` gives oriented normals of W_s points by index (default: computed lazily)."""
         t0 = time.perf_counter()
-        result = self._run(StaticCloud(W), F, (lambda index: normals) if normals is not None
-                           else (lambda index: lazy_normals(index, self.p["normal_k"], self.c)))
+        result = self._run(StaticCloud(W), F, (lambda index: mean_normal_from(index, normals)) if normals is not None
+                           else (lambda index: lazy_mean_normal(index, self.p["normal_k"], self.c)))
         result.latency_s = time.perf_counter() - t0
         return result
 

@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from tunnel_navigation.sections import Sections, extract_sections
-from tunnel_perception.neighbours import BruteForceIndex, NormalsFn
+from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
 
 #: Candidate status, coloured as the markers of the paper's Fig. 14.
 VALID = "valid"  # a centroid of step 4 with clearance > d_safe (yellow)
@@ -71,7 +71,7 @@ def step5_validate(points: np.ndarray, index: BruteForceIndex, d_safe: float) ->
     return d, d > d_safe
 
 
-def step6_adjust(g: np.ndarray, d_g: float, c: np.ndarray, index: BruteForceIndex, normals: NormalsFn,
+def step6_adjust(g: np.ndarray, d_g: float, c: np.ndarray, index: BruteForceIndex, mean_normal: MeanNormalFn,
                  nearest_k: int, d_safe: float, push_margin: float) -> np.ndarray:
     """Step 6: move an invalid point away from its ``nearest_k`` nearest neighbours in W_s along
     the mean of their surface normals (oriented toward free space, i.e. the vehicle) by
@@ -79,11 +79,10 @@ def step6_adjust(g: np.ndarray, d_g: float, c: np.ndarray, index: BruteForceInde
 
     If the normals cancel out (a point between two facing walls), the direction away from the
     nearest neighbour is used, and toward the vehicle if the point sits on it."""
-    _, idx = index.nearest(g, nearest_k)
-    n = normals(idx).mean(axis=0)
+    n, nearest = mean_normal(g, nearest_k)
     norm = float(np.linalg.norm(n))
     if norm < 0.2:
-        away = g - index.points[idx[0]]
+        away = g - index.points[nearest]
         if np.linalg.norm(away) < 1e-9:
             away = c - g
         n, norm = away, float(np.linalg.norm(away))
@@ -127,10 +126,10 @@ def neighbourhood_reach(voxel: float) -> float:
 
 
 def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
-                normals_for: Callable[[BruteForceIndex], NormalsFn]) -> RobustOutcome:
+                normals_for: Callable[[BruteForceIndex], MeanNormalFn]) -> RobustOutcome:
     """Steps 2-8. W_s is read from ``cloud`` after asking it for the regions each step uses:
     the slabs (steps 3-4), the neighbourhoods of the centroids (steps 5-6) and of the adjusted
-    points (step 7). ``normals_for(index)`` gives the normals of W_s points by index."""
+    points (step 7). ``normals_for(index)`` gives step 6's mean normal near a point of W_s."""
     D = step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"])
     cloud.add_slabs(F, D, p["epsilon"])
     sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"])
@@ -145,8 +144,8 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
         if not ok.all():  # the neighbourhoods step 6 uses around the invalid points
             cloud.add_balls(g[present[~ok]], d_g[~ok] + neighbourhood_reach(p["voxel_size"]))
         index = BruteForceIndex(cloud.points)
-        normals = normals_for(index)
-        adjusted = [(cand.section, step6_adjust(cand.position, cand.clearance, c, index, normals, p["nearest_k"],
+        mean_normal = normals_for(index)
+        adjusted = [(cand.section, step6_adjust(cand.position, cand.clearance, c, index, mean_normal, p["nearest_k"],
                                                 p["d_safe"], p["push_margin"]))
                     for cand in candidates if cand.status == INVALID and len(index)]
         if adjusted:  # step 7: add the adjusted points to L and validate them
