@@ -53,32 +53,65 @@ def extract_sections(
     gravity centre of each O_i. F must be a unit vector. A point may belong to two sections
     when they are closer than 2 epsilon; it is then counted in both.
     """
-    distances = np.asarray(distances, dtype=float)
-    c = np.asarray(c, dtype=float)
-    rel = points - c
-    s = rel @ F  # signed distance ahead of c along F
-    lo, hi = distances[0] - epsilon, distances[-1] + epsilon
-    near = np.flatnonzero((s >= lo) & (s <= hi))
-    if d_sensing is not None and near.size:
-        rn = np.take(rel, near, axis=0)
-        r2 = np.einsum("ij,ij->i", rn, rn)
-        near = near[r2 <= d_sensing * d_sensing]
-    s_near = s[near]
-    idx_parts, lab_parts = [], []
-    for i, D in enumerate(distances):
-        sel = near[np.abs(s_near - D) <= epsilon]
-        idx_parts.append(sel)
-        lab_parts.append(np.full(sel.size, i, dtype=np.int32))
-    idx = np.concatenate(idx_parts) if idx_parts else np.empty(0, dtype=np.int64)
-    labels = np.concatenate(lab_parts) if lab_parts else np.empty(0, dtype=np.int32)
-    pts = np.asarray(np.take(points, idx, axis=0), dtype=float)
-    counts = np.array([p.size for p in idx_parts], dtype=np.int64)
+    distances = np.asarray(distances, dtype=float).reshape(-1)
+    c = np.asarray(c, dtype=float).reshape(3)
+    F = np.asarray(F, dtype=float).reshape(3)
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    r2 = np.inf if d_sensing is None else float(d_sensing) ** 2
+    idx, labels, counts, sums = _kernel()(pts, c, F, distances, float(epsilon), r2)
     centroids = np.full((distances.size, 3), np.nan)
-    if pts.size:
-        ok = counts > 0
-        for j in range(3):
-            centroids[ok, j] = np.bincount(labels, weights=pts[:, j], minlength=distances.size)[ok] / counts[ok]
-    return Sections(distances, section_origins(c, F, distances), labels, pts, counts, centroids)
+    ok = counts > 0
+    centroids[ok] = sums[ok] / counts[ok, None]
+    return Sections(distances, section_origins(c, F, distances), labels, pts[idx], counts, centroids)
+
+
+_KERNEL = None
+
+
+def _kernel():
+    """The compiled eq. (10) (numba, imported on first use: nodes that never slice load no
+    JIT): ``section_members(points, c, F, D, epsilon, r2)`` -> (indices grouped by section,
+    ascending within one; their section labels; points per section; (N, 3) sums), in one pass
+    over the points and one over those in the band D_1 - epsilon .. D_N + epsilon."""
+    global _KERNEL
+    if _KERNEL is None:
+        import numba
+
+        @numba.njit(cache=True, nogil=True)
+        def section_members(points, c, F, D, eps, r2):
+            n, k = points.shape[0], D.size
+            lo, hi = D.min() - eps, D.max() + eps
+            near = np.empty(n, dtype=np.int64)
+            s_near = np.empty(n)
+            m = 0
+            for j in range(n):
+                e0, e1, e2 = points[j, 0] - c[0], points[j, 1] - c[1], points[j, 2] - c[2]
+                s = e0 * F[0] + e1 * F[1] + e2 * F[2]  # signed distance ahead of c along F
+                if lo <= s <= hi and e0 * e0 + e1 * e1 + e2 * e2 <= r2:
+                    near[m], s_near[m] = j, s
+                    m += 1
+            counts = np.zeros(k, dtype=np.int64)
+            for i in range(k):
+                for q in range(m):
+                    if abs(s_near[q] - D[i]) <= eps:
+                        counts[i] += 1
+            idx = np.empty(counts.sum(), dtype=np.int64)
+            labels = np.empty(idx.size, dtype=np.int32)
+            sums = np.zeros((k, 3))
+            at = 0
+            for i in range(k):
+                for q in range(m):
+                    if abs(s_near[q] - D[i]) <= eps:
+                        j = near[q]
+                        idx[at], labels[at] = j, i
+                        sums[i, 0] += points[j, 0]
+                        sums[i, 1] += points[j, 1]
+                        sums[i, 2] += points[j, 2]
+                        at += 1
+            return idx, labels, counts, sums
+
+        _KERNEL = section_members
+    return _KERNEL
 
 
 def slab_candidates(

@@ -174,7 +174,9 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
     from tunnel_perception.pipeline import AxisEstimator
 
     kernels.warm_up()
-    compiled = kernels.COMPILED
+    from tunnel_navigation.sections import _kernel as sections_kernel
+
+    compiled = (*kernels.COMPILED, sections_kernel())
     before = {k: len(k.signatures) for k in compiled}
     rng = np.random.default_rng(5)
     img = np.stack(np.meshgrid(np.linspace(-1, 1, 32), np.linspace(-1, 1, 24)), axis=-1)
