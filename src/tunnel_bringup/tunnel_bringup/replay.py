@@ -6,8 +6,9 @@ does what perception_node and navigation_node would have done on the live graph,
 cores and the same parameters:
 
 - perception_node (:mod:`tunnel_perception.node`): the newest cloud of every camera is kept (not
-  deserialised until used); a timer at ``rate_hz`` *in bag time* merges the newest clouds whose
-  stamps are within ``max_age`` of the newest one (frame ids checked), and
+  read until used, then read from its CDR in place like the node does:
+  :func:`tunnel_perception.pointcloud2.cloud_from_cdr`); a timer at ``rate_hz`` *in bag time*
+  merges the newest clouds whose stamps are within ``max_age`` of the newest one (frame ids checked), and
   :class:`tunnel_perception.pipeline.AxisEstimator` runs on them with the heading F from
   ``/vehicle/velocity`` rotated by the attitude of ``/vehicle/pose`` (unknown when older than
   ``velocity_timeout``). Its outputs are built by :mod:`tunnel_perception.messages`.
@@ -60,7 +61,7 @@ from tunnel_navigation.geometry import quat_to_matrix
 from tunnel_navigation.params import ParamSet
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
-from tunnel_perception.pointcloud2 import CloudFormatError, decode_view
+from tunnel_perception.pointcloud2 import CloudFormatError, cloud_from_cdr, decode_view
 from tunnel_perception.rig import CameraMount, Rig, camera_param_set, make_mount, mounts_from_parameters, rig_parameters
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
@@ -407,8 +408,14 @@ class ReplayEngine:
         return R_map_base.T @ v_map
 
     def _cloud(self, slot: _Slot) -> Any:
+        """The slot's cloud read from its CDR in place (perception_node's reader), once."""
         if slot.msg is None and slot.raw is not None:
-            slot.msg = self._deserialize(_aligned(slot.raw), CLOUD_TYPE, slot.mount.topic)
+            try:
+                slot.msg = cloud_from_cdr(_aligned(slot.raw))
+            except CloudFormatError as exc:
+                self.stats.corrupt += 1
+                self.warn_once(f"corrupt{slot.mount.topic}", f"dropping a {slot.mount.topic} message that does not "
+                               f"deserialise ({exc}); further ones are counted")
             slot.raw = None
         return slot.msg
 
@@ -417,17 +424,17 @@ class ReplayEngine:
         fresh = [(s.mount, s) for s in self.slots.values() if self._cloud(s) is not None]
         if not fresh:
             return [], None
-        stamps = {m.name: _seconds(s.msg.header.stamp) for m, s in fresh}
+        stamps = {m.name: _seconds(s.msg) for m, s in fresh}  # a CdrCloud holds its stamp's sec, nanosec
         newest = max(stamps.values())
         views, stamp, best = [], None, -math.inf
         for m, slot in fresh:
             msg = slot.msg
             if newest - stamps[m.name] > self.s.perception["max_age"]:
                 continue
-            if self.s.check_frames and msg.header.frame_id != m.frame:
+            if self.s.check_frames and msg.frame_id != m.frame:
                 if not slot.processed:
                     self.stats.malformed += 1
-                    self.warn_once("frame", f"camera {m.name}: dropping clouds in frame '{msg.header.frame_id}' "
+                    self.warn_once("frame", f"camera {m.name}: dropping clouds in frame '{msg.frame_id}' "
                                    f"(expected '{m.frame}')")
                 slot.processed = True
                 continue
@@ -441,7 +448,7 @@ class ReplayEngine:
                 continue
             views.append(CloudView(pts, m.R_base_optical, m.t_base_optical))
             if stamps[m.name] > best:
-                best, stamp = stamps[m.name], msg.header.stamp
+                best, stamp = stamps[m.name], msg
         return views, stamp
 
     def _tick(self, t_ns: int) -> list[Output]:

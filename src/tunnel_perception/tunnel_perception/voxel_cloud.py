@@ -98,13 +98,6 @@ class VoxelGrid:
         return self._n
 
     @property
-    def keys(self) -> np.ndarray:
-        """(M,) int64 voxel keys (voxel <= 0: the point numbers)."""
-        if self.voxel <= 0:
-            return np.arange(self._n, dtype=np.int64)
-        return self._table[2][:self._n]
-
-    @property
     def sums(self) -> np.ndarray:
         """(3, M) sums of the points' offsets from their voxel's corner, in voxels (voxel <= 0:
         the grid coordinates of the points)."""
@@ -191,11 +184,6 @@ class VoxelGrid:
         if added:
             self._centroids = None
         return added
-
-    def pack(self, ijk: np.ndarray) -> np.ndarray:
-        """Keys of the voxels with the given (3, K) coordinates (relative to ``origin``, in the grid)."""
-        k = ijk.astype(np.int64)
-        return (k[0] << (2 * self.bits)) | (k[1] << self.bits) | k[2]
 
     @property
     def centroids(self) -> np.ndarray:
