@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import Bool, Header  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
@@ -249,6 +250,16 @@ def test_bad_clouds_are_dropped_counted_and_empty_ones_terminate(graph):
             return {kv.key: kv.value for kv in h.status[-1].values}
 
     assert wait_for(lambda: int(counts().get("malformed", 0)) >= 1 and int(counts().get("wrong_frame", 0)) >= 1, 5.0)
+    time.sleep(1.5)  # the status (1 Hz) has counted every bad cloud above
+    before = int(counts()["malformed"])
+    cut = serialize_message(good)[:60]  # bytes that are not a PointCloud2: CDR that ends early
+    for _ in range(3):
+        h.cloud_pubs["front"].publish(cut)
+        time.sleep(0.05)
+    assert wait_for(lambda: int(counts()["malformed"]) > before, 5.0), "cut CDR not counted as malformed"
+    n_axes = len(h.axes)
+    assert wait_for(lambda: len(h.axes) > n_axes, 10.0, lambda: h.cloud_pubs["front"].publish(good)), \
+        "the node stopped working after bytes that are not a cloud"
     assert wait_for(lambda: True in h.terminated, 20.0, lambda: h.cloud_pubs["front"].publish(empty)), \
         "no /perception/terminated after k empty cycles"
     with h.lock:
