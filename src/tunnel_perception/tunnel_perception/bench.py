@@ -139,19 +139,22 @@ def _time_fast(frames: list[Frame], params: dict) -> tuple[np.ndarray, list]:
 
 
 def _time_fast_unpinned(frames: list[Frame], params: dict) -> tuple[np.ndarray, list]:
+    """(len(frames) * REPEAT,) seconds, frame by frame, and each frame's result. The frames are
+    taken in turn, so every cycle starts on a cloud that is not in the cache (a new frame is
+    not either; one frame over and over measured ~0.35 ms less at p50)."""
     est = AxisEstimator(params)
     F = np.array([1.0, 0.0, 0.0])
-    samples, results = [], []
-    for f in frames:
-        for i in range(REPEAT + 2):
+    samples = np.empty((len(frames), REPEAT))
+    results: list = [None] * len(frames)
+    for i in range(REPEAT + 2):
+        for j, f in enumerate(frames):
             est.reset()
             t0 = time.perf_counter()
-            r = est.estimate_views([CloudView(decode_view(f.msg), f.R, f.t)], F)
+            results[j] = est.estimate_views([CloudView(decode_view(f.msg), f.R, f.t)], F)
             dt = time.perf_counter() - t0
-            if i >= 2:  # two warm-up runs per frame
-                samples.append(dt)
-        results.append(r)
-    return np.array(samples), results
+            if i >= 2:  # two warm-up rounds
+                samples[j, i - 2] = dt
+    return samples.ravel(), results
 
 
 def _time_reference(frames: list[Frame]) -> tuple[np.ndarray, list]:
