@@ -69,7 +69,7 @@ from tunnel_navigation.params import Param, ParamSet
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.messages import axis_pose, candidate_markers, sections_cloud
 from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
-from tunnel_perception.pointcloud2 import CdrCloud, CloudFormatError, cloud_from_cdr, decode_view
+from tunnel_perception.pointcloud2 import CloudFormatError, cloud_from_cdr, decode_view
 from tunnel_perception.rig import CAMERAS_PARAM, CameraMount, camera_param_set, mounts_from_parameters
 
 NODE_PARAMS = ParamSet("perception_node", (
@@ -98,8 +98,8 @@ BURST = 2.0
 
 @dataclass
 class _Latest:
-    msg: CdrCloud | None = None
-    header: Header | None = None  # msg's, as a message
+    points: np.ndarray | None = None  # the cloud's decoded view (a view of its CDR bytes)
+    header: Header | None = None  # its stamp and frame, as a message
     received: float = -np.inf  # node clock seconds
     processed: bool = True
 
@@ -160,13 +160,13 @@ class PerceptionNode(Node):
         header = Header(stamp=Time(sec=msg.sec, nanosec=msg.nanosec), frame_id=msg.frame_id)
         self.heartbeat_pub.publish(header)  # first: the clouds are alive, whatever they hold
         try:
-            decode_view(msg)  # a zero-copy layout check (microseconds)
+            points = decode_view(msg)  # zero-copy: microseconds
         except CloudFormatError as exc:
             self.counts["malformed"] += 1
             self._warn("malformed", f"camera {name}: dropping a malformed PointCloud2: {exc}")
             return
         slot = self.latest[name]
-        slot.msg, slot.header = msg, header
+        slot.points, slot.header = points, header
         slot.received, slot.processed = self._now(), False
         self._process_if_due()
 
@@ -227,35 +227,25 @@ class PerceptionNode(Node):
 
     def _views(self) -> tuple[list[CloudView], Any]:
         """Decoded views of the newest clouds to merge, and the newest stamp among them."""
-        fresh = [(m, self.latest[m.name]) for m in self.mounts if self.latest[m.name].msg is not None]
+        fresh = [(m, self.latest[m.name]) for m in self.mounts if self.latest[m.name].points is not None]
         if not fresh:
             return [], None
         stamps = {m.name: stamp_to_seconds(s.header.stamp) for m, s in fresh}
         newest = max(stamps.values())
         views, stamp, best = [], None, -np.inf
         for m, slot in fresh:
-            msg = slot.msg
             if newest - stamps[m.name] > self.p["max_age"]:
                 if not slot.processed:
                     self.counts["not_merged"] += 1
                 continue
-            if msg.frame_id != m.frame:
+            if slot.header.frame_id != m.frame:
                 if not slot.processed:
                     self.counts["wrong_frame"] += 1
-                    self._warn("frame", f"camera {m.name}: dropping a cloud in frame '{msg.frame_id}' "
+                    self._warn("frame", f"camera {m.name}: dropping a cloud in frame '{slot.header.frame_id}' "
                                f"(expected '{m.frame}')")
                 slot.processed = True
                 continue
-            try:
-                pts = decode_view(msg)
-            except CloudFormatError as exc:
-                if not slot.processed:
-                    self.counts["malformed"] += 1
-                    self._warn("malformed", f"camera {m.name}: dropping a malformed PointCloud2: {exc}")
-                slot.processed = True
-                slot.msg = None
-                continue
-            views.append(CloudView(pts, m.R_base_optical, m.t_base_optical))
+            views.append(CloudView(slot.points, m.R_base_optical, m.t_base_optical))
             if stamps[m.name] > best:
                 best, stamp = stamps[m.name], slot.header.stamp
         return views, stamp
