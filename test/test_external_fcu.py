@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import time
@@ -24,7 +25,6 @@ from tunnelnav_testing import (
     Demo,
     bag_statuses,
     bag_topics,
-    flown_twice_if_needed,
     node_executable,
     stop_process,
 )
@@ -89,7 +89,6 @@ def airborne_statuses(bag: Path, topic: str) -> list[dict[str, str]]:
 
 @pytest.mark.parametrize(("autopilot", "hover"), [("px4", 0.35), ("px4", 0.65), ("ardupilot", 0.35),
                                                   ("ardupilot", 0.65)])
-@flown_twice_if_needed
 def test_demo_flies_an_external_autopilot_of_unknown_hover_thrust(tmp_path, external_fcu, autopilot, hover):
     # somewhere else on the autopilot's map, heading north-east: the tunnel is placed there
     fcu = external_fcu(autopilot=autopilot, hover_thrust=hover, start=(3.0, -2.0, 0.0), start_yaw=0.7,
@@ -158,12 +157,14 @@ def test_a_link_lost_in_flight_hands_over_to_the_autopilot_and_exits_5(tmp_path,
     demo.wait_for("mission AUTONOMOUS")
     time.sleep(1.0)
     os.kill(fcu.proc.pid, signal.SIGSTOP)  # the cable pulled: nothing either way
-    frozen = time.monotonic()
-    lost = demo.wait_for("FCU link lost", timeout=10)
+    demo.wait_for("FCU link lost", timeout=60)
     code = demo.finish(timeout=120)
     out = demo.output()
     os.kill(fcu.proc.pid, signal.SIGCONT)
-    assert lost - frozen < 2.0, out
+    # the cause, from the bridge's own record of the silence (its timing: test_link_watchdog, the bench)
+    bridge_log = (run / "logs" / "mavlink_bridge_node.log").read_text()
+    assert re.search(r"link LOST: no message from the FCU for (1\.[0-9]+|[2-9][0-9.]*) s", bridge_log), \
+        bridge_log[-3000:]
     assert code == 5, out
     assert "FCU link lost in flight for 3 s: the autopilot's own offboard-loss failsafe" in out, out
     phases = demo.phases()

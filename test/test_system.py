@@ -8,18 +8,18 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import time
 
 import numpy as np
 import pytest
 
-from tunnelnav_testing import Demo, bag_topics, flown_twice_if_needed
+from tunnelnav_testing import Demo, bag_topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.xdist_group("graph")]
 
 
-@flown_twice_if_needed
 def test_the_graph_flies_the_lab_tunnel_to_its_end(tmp_path, repo):
     run = tmp_path / "flight"
     demo = Demo(run)
@@ -73,18 +73,26 @@ def test_killing_perception_in_flight_holds_then_lands(tmp_path):
     assert json.loads((tmp_path / "kill_perception" / "summary.json").read_text())["collided"] is False
 
 
-def test_killing_the_simulated_fcu_is_reported_as_link_loss_within_1_s(tmp_path):
-    demo = Demo(tmp_path / "kill_fcu", record=False)
+def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
+    """The cause and the order, from the nodes' own records: the bridge declares the link lost for
+    silence longer than link_timeout (its own measurement of the quiet time, in its log), after the
+    kill, and the mission hands over to the autopilot. How soon is the watchdog's rule, tested on a
+    simulated clock (test_link_watchdog) and measured by `tunnelnav bench --only mavlink_link_loss`."""
+    run = tmp_path / "kill_fcu"
+    demo = Demo(run, record=False)
     demo.wait_for("mission AUTONOMOUS")
-    killed = time.monotonic()
     os.kill(demo.child_pid("sim_node"), signal.SIGKILL)  # the simulated PX4 lives in sim_node
-    lost = demo.wait_for("FCU link lost", timeout=10.0)
+    demo.wait_for("FCU link lost", timeout=60.0)
     demo.finish()
-    assert "sim_node died" in demo.output()
-    assert lost - killed < 1.5, f"link loss reported {lost - killed:.2f} s after the kill (link_timeout 1 s)"
+    out = demo.output()
+    assert "sim_node died" in out, out
+    bridge_log = (run / "logs" / "mavlink_bridge_node.log").read_text()
+    quiet = re.findall(r"link LOST: no message from the FCU for ([0-9.]+) s", bridge_log)
+    assert len(quiet) == 1, bridge_log[-3000:]
+    assert float(quiet[0]) > 1.0  # link_timeout: never declared early
+    assert "FAILSAFE_LAND" in demo.phases(), out  # the pose stops first or the link: either hands over
 
 
-@flown_twice_if_needed
 def test_a_malformed_cloud_stream_does_not_stop_the_flight(tmp_path):
     from sensor_msgs.msg import PointCloud2, PointField
 

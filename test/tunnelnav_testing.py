@@ -155,26 +155,6 @@ class RosProbe:
 SHARED_MACHINE = ("control_node.pose_timeout=0.8", "mavlink_bridge_node.setpoint_timeout=0.6")
 
 
-def flown_twice_if_needed(test):
-    """A whole-graph flight test that fails is flown once more, in a fresh folder, with the first
-    failure printed: on a shared 2-core CI machine a starved process can spoil one flight (a pose
-    or cloud late by more than its failsafe timeout), and a real regression fails both."""
-    import functools
-
-    @functools.wraps(test)
-    def wrapper(*args, **kwargs):
-        try:
-            return test(*args, **kwargs)
-        except AssertionError as first:
-            print(f"\n{test.__name__}: first flight failed, flying it again:\n{str(first)[-4000:]}", flush=True)
-            if "tmp_path" in kwargs:
-                kwargs["tmp_path"] = kwargs["tmp_path"] / "second_flight"
-                kwargs["tmp_path"].mkdir()
-            return test(*args, **kwargs)
-
-    return wrapper
-
-
 class Demo:
     """`tunnelnav demo` in a subprocess; its output lines are collected with their arrival times.
 

@@ -1,7 +1,8 @@
 """The bridge core against the simulated PX4 over real UDP on 127.0.0.1 (no ROS).
 
-Timing checks are tolerant: a loaded 2-core machine may delay any thread by a few hundred ms, so
-"link loss within 1 s" is checked as < 1.5 s, and flight checks use generous height bands.
+No check here bounds a wall-clock time (a loaded machine may delay any thread): waits only say how
+long to wait for something to happen. The watchdog's timing is checked on a simulated clock
+(test_link_watchdog); flight checks use generous height bands.
 """
 
 from __future__ import annotations
@@ -75,13 +76,12 @@ def test_stale_setpoints_stop_the_stream_and_the_fcu_lands(make_fcu, make_bridge
         pilot.target_z = 1.0
         assert wait(lambda: true_height(fcu) > 0.8, 8.0)
         pilot.paused = True  # the controller stalls: no new setpoints
-        stalled = time.monotonic()
-        assert wait(lambda: not bridge.streamer.streaming, 1.0)
+        assert wait(lambda: not bridge.streamer.streaming, 10.0)
         sent = bridge.streamer.stats.sent
         time.sleep(0.3)
         assert bridge.streamer.stats.sent == sent, "stale setpoints were still streamed"
-        assert wait(lambda: fcu.snapshot().mode == "AUTO.LAND", 3.0)
-        assert time.monotonic() - stalled > 0.9  # COM_OF_LOSS_T = 1 s after the last setpoint, not earlier
+        # COM_OF_LOSS_T after the last setpoint (its timing: test_sim_fcu_commander, simulated clock)
+        assert wait(lambda: fcu.snapshot().mode == "AUTO.LAND", 10.0)
         assert fcu.snapshot().failsafe
     assert wait(lambda: bridge.state.mode == "AUTO.LAND", 2.0)
     assert wait(lambda: not fcu.snapshot().armed and fcu.snapshot().landed, 8.0)
@@ -94,10 +94,8 @@ def test_heartbeat_loss_detected_and_recovery_after_fcu_restart(make_fcu, make_b
     assert wait(lambda: bridge.state.link_up and bridge.streams_requested == 1, 3.0)
     bridge.submit_setpoint([0, 0, 0, 1], 0.1)
     fcu.stop()
-    t0 = time.monotonic()
-    # link_timeout = 1 s; < 1.5 s leaves room for a loaded machine
-    assert wait(lambda: not bridge.state.link_up, 3.0)
-    assert time.monotonic() - t0 < 1.5
+    assert wait(lambda: not bridge.state.link_up, 10.0)  # link_timeout 1 s: timing in test_link_watchdog
+    assert bridge.link.stats.link_lost == 1
     assert bridge.state.key_values()["link"] == "lost" and bridge.state.level == "ERROR"
     sent = bridge.streamer.stats.sent
     for _ in range(10):

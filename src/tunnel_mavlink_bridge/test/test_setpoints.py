@@ -11,6 +11,7 @@ import pytest
 
 from tunnel_mavlink_bridge.frames import ros_attitude_to_mavlink
 from tunnel_mavlink_bridge.setpoints import (
+    BURST_FACTOR,
     GRACE_FRACTION,
     IGNORE_ATTITUDE,
     IGNORE_PITCH_RATE,
@@ -109,16 +110,32 @@ def streamer(sink: Sink, timeout: float = 0.25) -> SetpointStreamer:
 
 def test_new_setpoints_go_out_at_once_and_bursts_are_capped():
     sink = Sink()
-    s = streamer(sink)
+    clock = {"t": 100.0}
+    s = SetpointStreamer(sink.send, lambda: (1, 1), lambda: True, 100.0, 0.25, clock=lambda: clock["t"])
+    s.submit(make_setpoint([0, 0, 0, 1], 0.5, 0.0, 0.75, received=100.0))
+    assert len(sink.times) == 1  # sent inside submit(), not on the next tick
+    clock["t"] = 100.001
+    s.submit(make_setpoint([0, 0, 0, 1], 0.6, 0.0, 0.75, received=100.001))
+    assert len(sink.times) == 1  # 1 ms after the last send (< period / BURST_FACTOR): deferred ...
+    assert s._next_due() == pytest.approx(100.0 + 0.01 / BURST_FACTOR)  # ... to the capped burst rate
+    clock["t"] = 100.003
+    s.submit(make_setpoint([0, 0, 0, 1], 0.7, 0.0, 0.75, received=100.003))
+    assert len(sink.times) == 2  # 3 ms after: sent at once
+
+
+def test_a_deferred_setpoint_is_sent_by_the_stream_thread():
+    sink = Sink()
+    s = streamer(sink, timeout=30.0)  # fresh however late the thread wakes
     try:
         s.submit(make_setpoint([0, 0, 0, 1], 0.5, 0.0, 0.75))
-        assert len(sink.times) == 1  # sent inside submit(), not on the next tick
+        with s._cond:  # the last send moved 0.2 s ahead: the next submit is deferred whatever the load
+            s._last_send = time.monotonic() + 0.2
         s.submit(make_setpoint([0, 0, 0, 1], 0.6, 0.0, 0.75))
-        assert len(sink.times) == 1  # within 2 ms of the last send: deferred ...
-        deadline = time.monotonic() + 0.5
+        assert len(sink.times) == 1
+        deadline = time.monotonic() + 10.0
         while len(sink.times) < 2 and time.monotonic() < deadline:
             time.sleep(0.001)
-        assert len(sink.times) >= 2  # ... then sent by the stream thread
+        assert len(sink.times) >= 2  # sent by the stream thread, not by submit()
     finally:
         s.close()
 
@@ -148,8 +165,9 @@ def test_held_setpoint_is_repeated_then_stops_when_stale():
         s.submit(make_setpoint([0, 0, 0, 1], 0.5, 0.0, 0.75))
         time.sleep(0.6)
         n = len(sink.times)
-        # 100 Hz for the 0.3 s the setpoint is fresh: about 30; loose bounds for a loaded machine
-        assert 10 <= n <= 40, n
+        # repeats on a 10 ms grid while the setpoint is fresh (0.3 s): at most 31 (fewer when the machine
+        # is loaded and the thread wakes late; the rate itself is measured by `tunnelnav bench`)
+        assert 1 <= n <= 32, n
         assert not s.streaming and s.stats.stale_stops == 1 and s.stats.repeats == n - 1
         time.sleep(0.2)
         assert len(sink.times) == n

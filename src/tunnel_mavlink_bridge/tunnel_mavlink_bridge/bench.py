@@ -205,4 +205,43 @@ def _wait(condition: Callable[[], bool], timeout: float) -> bool:
     return False
 
 
-BENCHES = {"mavlink_setpoint_stream": bench_setpoint_stream}
+def bench_link_loss(trials: int = 5) -> list[BenchResult]:
+    """FCU silent -> the bridge reports the link lost: the watchdog's detection time, wall clock.
+
+    The bridge core (in process) is linked to the minimal peer; once the link is up the peer stops
+    (a killed autopilot: no message either way) and the time until the bridge's state says lost is
+    taken, ``trials`` times. The rule itself (lost at the first check after ``link_timeout``) is
+    tested on a simulated clock; this is what a real machine adds to it."""
+    timeout = 1.0
+    delays = [d for d in (_link_loss_delay(timeout) for _ in range(trials)) if d is not None]
+    d = np.array(delays) * 1e3
+    if not d.size:
+        return []
+    return [BenchResult(GROUP, "FCU silent -> link lost p50", float(np.percentile(d, 50)), "ms",
+                        f"<= {timeout * 1e3 + 50:.0f} ms",
+                        f"link_timeout {timeout:g} s + one 50 ms watchdog check, from the peer's stop (its "
+                        f"last message up to 0.1 s earlier); {d.size} trials, max {d.max():.0f} ms")]
+
+
+def _link_loss_delay(timeout: float) -> float | None:
+    """Seconds from the peer falling silent to the bridge's state saying the link is lost."""
+    from tunnel_mavlink_bridge.bridge import BridgeConfig, MavlinkBridge
+
+    peer = _Peer().start()
+    lost_at: list[float] = []
+    bridge = MavlinkBridge(BridgeConfig.from_params({"fcu_url": f"udpout:127.0.0.1:{peer.port}",
+                                                     "link_timeout": timeout}),
+                           on_state=lambda st: None if st.link_up else lost_at.append(time.monotonic()))
+    bridge.start()
+    try:
+        if not _wait(lambda: bridge.state.link_up, 10.0):
+            raise RuntimeError("mavlink bench: no link to the minimal peer")
+        time.sleep(0.5)
+        stopped = time.monotonic()
+        peer.stop()
+        return lost_at[0] - stopped if _wait(lambda: bool(lost_at), 10.0) else None
+    finally:
+        bridge.close()
+
+
+BENCHES = {"mavlink_setpoint_stream": bench_setpoint_stream, "mavlink_link_loss": bench_link_loss}

@@ -249,17 +249,24 @@ class FcuLink:
             if now >= next_hb:
                 self._send_heartbeat()
                 next_hb = max(next_hb + HEARTBEAT_PERIOD_S, now + 0.5 * HEARTBEAT_PERIOD_S)
-            if self._up:
-                quiet = now - self._last_rx
-                hb_quiet = now - self._last_heartbeat
-                if quiet > self.config.link_timeout:
-                    self._set_up(False, f"no message from the FCU for {quiet:.1f} s")
-                elif hb_quiet > self.config.heartbeat_timeout:
-                    self._set_up(False, f"no HEARTBEAT from the FCU for {hb_quiet:.1f} s")
+            self.watch(now)
             if self._conn is None and now - self._last_reopen_try >= REOPEN_PERIOD_S:
                 self._last_reopen_try = now
                 self._reopen()
             self._stop.wait(WATCHDOG_PERIOD_S)
+
+    def watch(self, now: float) -> None:
+        """One watchdog check at ``now`` (the link clock): the link goes down when the FCU has been
+        quiet for more than ``link_timeout`` (or without a HEARTBEAT for ``heartbeat_timeout``).
+        The supervisor thread calls it every WATCHDOG_PERIOD_S; the reason names the quiet time."""
+        if not self._up:
+            return
+        quiet = now - self._last_rx
+        hb_quiet = now - self._last_heartbeat
+        if quiet > self.config.link_timeout:
+            self._set_up(False, f"no message from the FCU for {quiet:.2f} s")
+        elif hb_quiet > self.config.heartbeat_timeout:
+            self._set_up(False, f"no HEARTBEAT from the FCU for {hb_quiet:.2f} s")
 
     def _set_up(self, up: bool, reason: str) -> None:
         with self._state_lock:

@@ -187,12 +187,11 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
 
 
 def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
-    """rate_hz = 0.05: the budget holds BURST estimates and gains one every 20 s. The first clouds
+    """rate_hz = 0.01: the budget holds BURST estimates and gains one every 100 s. The first clouds
     are processed when they arrive; after BURST of them the clouds of the next seconds are not."""
     from tunnel_perception.node import BURST
 
-    h = graph({"rate_hz": "0.05"}, ["front"])
-    started = time.monotonic()
+    h = graph({"rate_hz": "0.01"}, ["front"])
     front = make_mount("front")
     cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
     assert wait_for(lambda: len(h.axes) >= BURST, 10.0, lambda: h.cloud_pubs["front"].publish(cloud)), \
@@ -200,7 +199,6 @@ def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
     for _ in range(15):  # 3 s more clouds at ~5 Hz
         h.cloud_pubs["front"].publish(cloud)
         time.sleep(0.2)
-    assert time.monotonic() - started < 16.0  # the next token is 20 s away
     assert len(h.axes) == BURST, len(h.axes)
 
 
