@@ -25,6 +25,7 @@ from tunnelnav_testing import (
     Demo,
     bag_statuses,
     bag_topics,
+    flight_priority,
     node_executable,
     stop_process,
 )
@@ -51,7 +52,7 @@ class ExternalFcu:
         self.log = log
         self._out = open(log, "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=subprocess.STDOUT, env=dict(os.environ),
-                                     start_new_session=True)
+                                     start_new_session=True, preexec_fn=flight_priority)
         deadline = time.monotonic() + 20
         while "MAVLink 2 on udp" not in log.read_text():
             assert self.proc.poll() is None and time.monotonic() < deadline, log.read_text()

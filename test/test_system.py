@@ -96,7 +96,7 @@ def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
 def test_a_malformed_cloud_stream_does_not_stop_the_flight(tmp_path):
     from sensor_msgs.msg import PointCloud2, PointField
 
-    from tunnel_navigation.node_support import SENSOR_QOS
+    from tunnel_common.node_support import SENSOR_QOS
     from tunnelnav_testing import RosProbe
 
     demo = Demo(tmp_path / "malformed", record=False)

@@ -6,6 +6,7 @@ parallel workers (and two test runs on one machine) never see each other's topic
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -154,6 +155,19 @@ class RosProbe:
 #: stay in config/; the failsafe tests set their own causes (a killed node, a frozen FCU).
 SHARED_MACHINE = ("control_node.pose_timeout=0.8", "mavlink_bridge_node.setpoint_timeout=0.6")
 
+#: Scheduling priority of a whole-graph flight and of the autopilot it flies (a nice value, inherited
+#: by every node): on the vehicle the flight stack does not share its computer with batch work; here
+#: it shares a 2-core machine with the other test worker (and whatever else runs), which must not
+#: starve a real-time closed loop into a failsafe. Raising the priority needs root (CI runs as
+#: root); without it the flights run at the normal priority.
+FLIGHT_NICE = -10
+
+
+def flight_priority() -> None:
+    """``preexec_fn`` of a flight's processes: FLIGHT_NICE when permitted."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, FLIGHT_NICE)
+
 
 class Demo:
     """`tunnelnav demo` in a subprocess; its output lines are collected with their arrival times.
@@ -180,7 +194,7 @@ class Demo:
         if not record:
             args.append("--no-record")
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     env=dict(os.environ), start_new_session=True)
+                                     env=dict(os.environ), start_new_session=True, preexec_fn=flight_priority)
         self.lines: list[tuple[float, str]] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

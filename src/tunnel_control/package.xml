@@ -12,17 +12,18 @@
   <maintainer email="dev@tunnelnav.org">TunnelNav developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>tunnel_navigation</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>tunnel_common</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+  <test_depend>tunnel_navigation</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

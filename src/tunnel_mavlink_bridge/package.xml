@@ -12,7 +12,6 @@
   <maintainer email="dev@tunnelnav.org">TunnelNav developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>tunnel_navigation</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_srvs</exec_depend>
@@ -22,7 +21,10 @@
   <exec_depend>python3-pymavlink-pip</exec_depend>
   <exec_depend>python3-serial</exec_depend>
 
+  <exec_depend>tunnel_common</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-yaml</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

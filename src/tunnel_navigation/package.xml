@@ -5,8 +5,8 @@
   <version>0.1.0</version>
   <description>
     The tunnel axis-following navigation law of Elmokadem and Savkin (Robotica 2022):
-    section extraction (7)-(10), the M1/M2 law (6) and the kinematic model (1)-(2), plus
-    the geometry, parameter validation and node helpers every TunnelNav package shares.
+    the M1/M2 law (6), mode M3 and the kinematic model (1)-(2) with its sections (7)-(10),
+    placing perception's axis estimates in map and turning them into goals and velocity commands.
   </description>
   <maintainer email="dev@tunnelnav.org">TunnelNav developers</maintainer>
   <license>Apache-2.0</license>
@@ -14,10 +14,10 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
+
+  <exec_depend>tunnel_common</exec_depend>
+  <exec_depend>tunnel_perception</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -12,23 +12,23 @@
   <maintainer email="dev@tunnelnav.org">TunnelNav developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>tunnel_navigation</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-open3d-pip</exec_depend>
   <!-- numba (JIT kernels of step 1): the rosdep key resolves on Debian (and Ubuntu focal);
        TunnelNav installs it with pip from requirements.lock (make setup, docker/Dockerfile). -->
   <exec_depend>python3-numba</exec_depend>
 
+  <exec_depend>tunnel_common</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+  <test_depend>diagnostic_msgs</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -20,7 +20,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-open3d-pip</exec_depend>
 
+  <exec_depend>tunnel_common</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pymavlink-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

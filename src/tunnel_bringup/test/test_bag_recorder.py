@@ -26,7 +26,7 @@ from tunnel_bringup.bag_io import (
     topic_spec,
     typestore,
 )
-from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp
+from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp
 from tunnel_perception.pointcloud2 import encode
 from tunnelnav_testing import RosProbe, node_executable, start_node, stop_process
 

@@ -1,4 +1,4 @@
-"""``tunnelnav perceive``: the JSON contract of DESIGN.md and one-line errors with exit status 2."""
+"""``tunnelnav perceive``: the JSON contract of docs/cli.md and one-line errors with exit status 2."""
 
 from __future__ import annotations
 

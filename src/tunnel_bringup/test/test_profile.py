@@ -2,7 +2,7 @@ import pytest
 import yaml
 
 from tunnel_bringup.profile import load_profile, write_params_file
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 
 def test_sim_profile_gets_the_rig_and_includes(repo, tmp_path):

@@ -203,7 +203,61 @@ def test_settings_precedence_and_camera_sources():
     assert [m.name for m in s.mounts] == ["front", "up"] and warnings  # --rig overrides, and says so
     warnings.clear()
     s = resolve_settings(None, {}, None, ["/camera/down/points", "/lidar"], warnings.append)
-    assert [m.name for m in s.mounts] == ["down", "camera1"] and not s.check_frames and "identity" in warnings[0]
+    assert [m.name for m in s.mounts] == ["down", "camera1"] and s.adopt_frames and "frame_id" in s.cameras_from
+
+
+# --- frames: a bag without camera transforms is placed by its clouds' frame_id ------------------
+
+def _rewrite_clouds(dst: Path, frame_id: str, to_body: bool) -> Path:
+    """The sample's first 3 s without its parameter file, its clouds re-labelled ``frame_id`` (and
+    moved into base_link with the sample's camera mount when ``to_body``)."""
+    from builtin_interfaces.msg import Time
+
+    from tunnel_perception.pointcloud2 import decode_organized, encode
+    from tunnel_perception.rig import camera_param_set, mounts_from_parameters
+
+    params = read_params_file(SAMPLE / PARAMS_FILE)["perception_node"]
+    cset = camera_param_set("front")
+    mount = mounts_from_parameters(cset.validate({k: v for k, v in params.items() if k in cset.names}), ["front"])[0]
+    store = typestore()
+    with Reader(SAMPLE) as r, Writer(dst, version=9) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=store,
+                                        offered_qos_profiles=c.ext.offered_qos_profiles) for c in r.connections}
+        t0 = None
+        for c, t, raw in r.messages():
+            t0 = t if t0 is None else t0
+            if t - t0 > 3e9:
+                break
+            if c.msgtype == "sensor_msgs/msg/PointCloud2":
+                msg = store.deserialize_cdr(raw, c.msgtype)
+                pts = decode_organized(msg).astype(np.float64)
+                if to_body:
+                    pts = pts @ mount.R_base_optical.T + mount.t_base_optical
+                stamp = Time(sec=int(msg.header.stamp.sec), nanosec=int(msg.header.stamp.nanosec))
+                raw = serialize(encode(pts.astype(np.float32), frame_id, stamp))
+            w.write(conns[c.id], t, raw)
+    return dst
+
+
+@pytest.mark.parametrize(("frame", "to_body"), [("base_link", True), ("front_optical", False)])
+def test_a_bag_without_transforms_is_placed_by_the_frame_id_of_its_clouds(tmp_path, frame, to_body):
+    bag = _rewrite_clouds(tmp_path / f"bag_{frame}", frame, to_body)
+    proc = run_cli("replay", str(bag), "--out", str(tmp_path / "out"), "--no-progress", timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    frames, valid, _, _ = summary_numbers(proc.stdout)
+    assert frames >= 20 and valid >= 0.9 * frames, (proc.stdout, proc.stderr)  # every estimate valid
+    if frame == "base_link":
+        assert "clouds in base_link, used as they are" in proc.stderr
+    else:
+        assert "placed at base_link looking forward; pass --rig" in proc.stderr
+
+
+def test_a_bag_in_an_unknown_frame_without_transforms_exits_2_naming_the_parameters(tmp_path):
+    bag = _rewrite_clouds(tmp_path / "bag_lidar", "lidar", False)
+    proc = run_cli("replay", str(bag), "--out", str(tmp_path / "out"), "--no-progress", timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert "clouds in frame 'lidar'" in line and "-p front.frame=lidar" in line and "--rig" in line, line
 
 
 def test_messages_serialise_as_rclpy_reads_them():
@@ -230,7 +284,7 @@ def test_messages_serialise_as_rclpy_reads_them():
 
 def test_replay_qos_mirrors_the_live_nodes():
     from tunnel_bringup.bag_player import publisher_qos
-    from tunnel_navigation import node_support
+    from tunnel_common import node_support
 
     for bag_qos, live in ((SENSOR_QOS, node_support.SENSOR_QOS), (COMMAND_QOS, node_support.COMMAND_QOS),
                           (LATCHED_QOS, node_support.LATCHED_QOS)):
@@ -259,7 +313,7 @@ def test_play_publishes_with_the_original_timing():
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import PointCloud2
 
-    from tunnel_navigation.node_support import SENSOR_QOS as LIVE_SENSOR_QOS
+    from tunnel_common.node_support import SENSOR_QOS as LIVE_SENSOR_QOS
 
     rate = 2.0
     poses: list[tuple[float, float]] = []

@@ -1,4 +1,4 @@
-"""``tunnelnav sim`` end to end: the outputs DESIGN.md fixes, and bad input -> exit 2, one line."""
+"""``tunnelnav sim`` end to end: the outputs the CLI contract (docs/cli.md) fixes, and bad input -> exit 2, one line."""
 
 import json
 

@@ -34,7 +34,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 #: The run's parameter file copied into a bag folder (replay reads the camera transforms from it).
 PARAMS_FILE = "tunnelnav_params.yaml"

@@ -32,9 +32,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from tunnel_bringup.bag_io import PARAMS_FILE, STORAGES, BagError, SegmentedBagWriter, make_qos, topic_spec
-from tunnel_navigation.errors import ParameterError
-from tunnel_navigation.node_support import StatusPublisher, declare_parameters, run_node
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.errors import ParameterError
+from tunnel_common.node_support import StatusPublisher, declare_parameters, run_node
+from tunnel_common.params import Param, ParamSet
 
 
 class StrListParam(Param):

@@ -1,5 +1,7 @@
-"""``tunnelnav``: the one CLI. Each sub-command lives in ``tunnel_bringup.commands.<name>`` and
-provides ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``.
+"""``tunnelnav``: the one CLI. Each sub-command is a module (``tunnel_bringup.commands.<name>``;
+``bench`` is ``tunnel_bench.command``, the benchmarks package above this one, found by name so that
+the runtime packages never import it) providing ``HELP``, ``add_arguments(parser)`` and
+``run(args) -> int``.
 
 Bad input (unreadable files, impossible parameters, wrong usage) prints one line on stderr and
 exits with status 2, never a traceback.
@@ -13,11 +15,12 @@ import os
 import sys
 from pathlib import Path
 
-from tunnel_navigation.allocator import keep_large_blocks_in_the_heap
-from tunnel_navigation.errors import InputError
+from tunnel_common.allocator import keep_large_blocks_in_the_heap
+from tunnel_common.errors import InputError
 
-#: Sub-commands, in the order ``tunnelnav --help`` lists them.
-COMMANDS = ("demo", "sim", "perceive", "replay", "fly", "bench")
+#: Sub-commands and their modules, in the order ``tunnelnav --help`` lists them.
+COMMANDS = {name: f"tunnel_bringup.commands.{name}" for name in ("demo", "sim", "perceive", "replay", "fly")} | {
+    "bench": "tunnel_bench.command"}
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -35,11 +38,11 @@ def repo_root() -> Path:
 
 def _available_commands() -> dict[str, object]:
     mods = {}
-    for name in COMMANDS:
+    for name, module in COMMANDS.items():
         try:
-            mods[name] = importlib.import_module(f"tunnel_bringup.commands.{name}")
+            mods[name] = importlib.import_module(module)
         except ModuleNotFoundError as exc:
-            if exc.name != f"tunnel_bringup.commands.{name}":
+            if exc.name not in (module, module.split(".")[0]):  # not installed (e.g. no tunnel_bench)
                 raise
     return mods
 

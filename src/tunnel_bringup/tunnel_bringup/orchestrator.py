@@ -4,11 +4,12 @@ supervises the nodes and shuts everything down in order (landing first if airbor
 
     ros2 run tunnel_bringup orchestrator --config config/sim.yaml [--run-dir DIR] [--param NODE.NAME=VALUE]
 
-No launch, no tf2 (DESIGN.md). Exit status: 0 mission flown and landed; 1 flown but with a
-failsafe landing; 2 bad configuration (a node refused its parameters); 3 a node died (the run
-ended after its policy: stop, or a failsafe / land landing); 4 mission timeout; 5 the flight
-controller never answered (``fcu_timeout``), refused to arm, or its link was lost in flight for
-``link_lost_grace`` (its own failsafe is then in charge); 130 interrupted (after landing).
+No launch files, no tf2: static camera transforms are node parameters. Exit status: 0 mission
+flown and landed; 1 flown but with a failsafe landing; 2 bad configuration (a node refused its
+parameters); 3 a node died (the run ended after its policy: stop, or a failsafe / land landing);
+4 mission timeout; 5 the flight controller never answered (``fcu_timeout``), refused to arm, or its
+link was lost in flight for ``link_lost_grace`` (its own failsafe is then in charge); 130
+interrupted (after landing).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Any
 
 from tunnel_bringup.processes import Child, describe_exit, node_command
 from tunnel_bringup.profile import NODE_TABLE, START_ORDER, Profile, load_profile, write_params_file
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 AIRBORNE = ("TAKEOFF", "AUTONOMOUS", "TERMINATING", "HOLD", "LANDING", "FAILSAFE_HOLD", "FAILSAFE_LAND")
 EXIT_OK, EXIT_DEGRADED, EXIT_CONFIG, EXIT_NODE_DIED, EXIT_TIMEOUT, EXIT_FCU, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
@@ -65,7 +66,7 @@ class Monitor:
         from std_msgs.msg import Float64, String
         from std_srvs.srv import Trigger
 
-        from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS
+        from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS
 
         rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.rclpy = rclpy

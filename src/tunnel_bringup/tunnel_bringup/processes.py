@@ -17,7 +17,7 @@ from pathlib import Path
 import psutil
 from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 PR_SET_PDEATHSIG = 1
 

@@ -24,8 +24,8 @@ from typing import Any
 
 import yaml
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.params import Param, ParamSet, parse_assignments
+from tunnel_common.errors import InputError
+from tunnel_common.params import Param, ParamSet, parse_assignments
 from tunnel_perception.rig import load_rig, rig_parameters
 
 #: Every node the orchestrator can start: name -> (package, executable).
@@ -151,7 +151,7 @@ def _apply_overrides(profile: Profile, overrides: list[str]) -> None:
 
 def _apply_rig(profile: Profile, config_dir: Path) -> None:
     """The rig's cameras become parameters of perception_node and sim_node (static camera ->
-    base_link transforms as parameters, DESIGN.md), and control_node's cloud heartbeat topics."""
+    base_link transforms as parameters), and control_node's cloud heartbeat topics."""
     spec = profile.settings["rig"]
     for base in (profile.path.parent, config_dir):
         if (base / spec).is_file():

@@ -2,31 +2,30 @@
 
 ``tunnelnav replay BAG`` reads every message of a ROS 2 bag (:class:`tunnel_bringup.bag_io.BagSource`:
 mcap or sqlite3, a bag folder or one file, damaged bags up to the damage) in bag-time order and
-does what perception_node and navigation_node would have done on the live graph, with the same
-cores and the same parameters:
+runs the very cores the live nodes run, on bag time, with the same parameters:
 
-- perception_node (:mod:`tunnel_perception.node`): the newest cloud of every camera is kept (not
-  read until used, then read from its CDR in place like the node does:
-  :func:`tunnel_perception.pointcloud2.cloud_from_cdr`); a timer at ``rate_hz`` *in bag time*
-  merges the newest clouds whose stamps are within ``max_age`` of the newest one (frame ids checked), and
-  :class:`tunnel_perception.pipeline.AxisEstimator` runs on them with the heading F from
-  ``/vehicle/velocity`` rotated by the attitude of ``/vehicle/pose`` (unknown when older than
-  ``velocity_timeout``). Its outputs are built by :mod:`tunnel_perception.messages`.
-- navigation_node (:mod:`tunnel_navigation.navigation_node`): each axis estimate is placed in
-  map with the pose at the cloud's stamp (:class:`tunnel_navigation.axis_goal.PoseHistory`,
-  :func:`axis_in_map`) and law (6) gives the goal and the velocity (:func:`navigation_command`).
+- perception_node's :class:`tunnel_perception.core.PerceptionCore` (camera slots, the ``rate_hz``
+  token bucket, merge by ``max_age``, frames, heading F from ``/vehicle/velocity`` and the attitude
+  of ``/vehicle/pose``, step 9). Clouds are read from their CDR in place like the node does
+  (:func:`tunnel_perception.pointcloud2.cloud_from_cdr`); the outputs are built by
+  :mod:`tunnel_perception.messages`.
+- navigation_node's :class:`tunnel_navigation.core.NavigationCore`: each axis estimate placed in
+  map with the pose at the cloud's stamp, law (6) gives the goal and the velocity.
 
 Camera transforms and parameters come from the bag's ``tunnelnav_params.yaml`` (the run's
-parameter file the recorder copied), ``--rig`` overrides the cameras, and without either every
-PointCloud2 topic is a camera whose body frame is base_link (with a warning). ``--param
-NAME=VALUE`` overrides a parameter of either node (d1 and d2 of both), validated by the nodes'
-ParamSets.
+parameter file the recorder copied); ``--rig`` overrides the cameras. Without either, every
+PointCloud2 topic is a camera, placed by the ``frame_id`` of its first cloud: a cloud in
+``base_link`` is in the body frame already (no transform); one in an ``*_optical`` frame is a
+camera at base_link looking forward (x forward: the optical rotation, with a warning to pass
+``--rig``); any other frame stops the replay (exit 2) with the parameters that would place it.
+``--param NAME=VALUE`` overrides a parameter of either node (d1 and d2 of both), validated by
+the nodes' ParamSets.
 
 The output bag holds every input topic (the recorded copies of the topics replay produces are
 kept as ``/recorded/<topic>``) plus /perception/axis, /perception/debug/points,
 /perception/debug/sections, /perception/terminated, /navigation/goal, /navigation/velocity and
-/navigation/terminated, written at the bag time of the timer tick that produced them and stamped
-as the live nodes stamp them (the cloud's stamp). It is closed properly even when the input is
+/navigation/terminated, written at the bag time at which the core produced them and stamped as
+the live nodes stamp them (the cloud's stamp). It is closed properly even when the input is
 damaged or the replay is interrupted.
 """
 
@@ -55,12 +54,11 @@ from tunnel_bringup.bag_io import (
     typestore,
 )
 from tunnel_bringup.replay_splice import open_indexed, spliced_replay
-from tunnel_navigation.axis_goal import Pose, PoseHistory, axis_in_map, navigation_command
-from tunnel_navigation.errors import InputError, ParameterError
-from tunnel_navigation.geometry import quat_to_matrix
-from tunnel_navigation.params import ParamSet
-from tunnel_perception.cloud_ops import CloudView
-from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
+from tunnel_common.errors import InputError, ParameterError
+from tunnel_common.params import ParamSet
+from tunnel_navigation.core import NavigationCore
+from tunnel_perception.core import PerceptionCore, PerceptionOutput, axis_direction
+from tunnel_perception.pipeline import AxisResult
 from tunnel_perception.pointcloud2 import CloudFormatError, cloud_from_cdr, decode_view
 from tunnel_perception.rig import CameraMount, Rig, camera_param_set, make_mount, mounts_from_parameters, rig_parameters
 
@@ -72,7 +70,7 @@ MARKERS_TYPE = "visualization_msgs/msg/MarkerArray"
 POSE_TOPIC = "/vehicle/pose"
 VELOCITY_TOPIC = "/vehicle/velocity"
 
-#: The QoS of the live nodes (tunnel_navigation.node_support) as a bag records it.
+#: The QoS of the live nodes (tunnel_common.node_support) as a bag records it.
 SENSOR_QOS = make_qos(reliable=False, transient_local=False, depth=2)
 COMMAND_QOS = make_qos(reliable=True, transient_local=False, depth=5)
 LATCHED_QOS = make_qos(reliable=True, transient_local=True, depth=1)
@@ -100,13 +98,12 @@ def _stderr(text: str) -> None:
 # --- parameters -----------------------------------------------------------------------------
 
 def node_param_sets() -> tuple[ParamSet, ParamSet]:
-    """The ParamSets of perception_node (node + estimator parameters) and navigation_node,
-    taken from the node modules themselves (this imports rclpy's Python modules but never
-    initialises rclpy: no ROS graph is involved)."""
+    """The ParamSets of perception_node and navigation_node, taken from the node modules themselves
+    (this imports rclpy's Python modules but never initialises rclpy: no ROS graph is involved)."""
     from tunnel_navigation.navigation_node import NODE_PARAMS as NAVIGATION_NODE_PARAMS
     from tunnel_perception.node import NODE_PARAMS as PERCEPTION_NODE_PARAMS
 
-    return PERCEPTION_NODE_PARAMS.merged(PERCEPTION_PARAMS, name="perception_node"), NAVIGATION_NODE_PARAMS
+    return PERCEPTION_NODE_PARAMS, NAVIGATION_NODE_PARAMS
 
 
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -154,7 +151,7 @@ class ReplaySettings:
     navigation: dict[str, Any]
     mounts: tuple[CameraMount, ...]
     cameras_from: str  # where the camera transforms came from
-    check_frames: bool = True  # identity fallback: accept any frame_id
+    adopt_frames: bool = False  # no camera transforms given: each camera placed by its first cloud's frame_id
 
     def parameter_file(self) -> dict[str, Any]:
         """The effective parameters as a ROS 2 parameter file (written beside the output)."""
@@ -192,7 +189,7 @@ def resolve_settings(file_params: Mapping[str, Mapping[str, Any]] | None, overri
                              f"{', '.join(known)}, and <camera>.translation/.rotation/...)")
     n_values = nset.validate({**n_raw, **n_over}, allow_unknown=True)
     if rig is not None:
-        mounts, source, check = rig.cameras, f"rig {rig.name}", True
+        mounts, source, adopt = rig.cameras, f"rig {rig.name}", False
         if cameras_in_file:
             warn(f"--rig {rig.name} overrides the cameras of the bag's {PARAMS_FILE}")
     elif cameras_in_file or cam_over:
@@ -200,14 +197,11 @@ def resolve_settings(file_params: Mapping[str, Mapping[str, Any]] | None, overri
         for n in cam_names:
             cset = camera_param_set(n)
             cam_values.update(cset.validate({k: v for k, v in {**p_raw, **cam_over}.items() if k in cset.names}))
-        mounts, source, check = mounts_from_parameters(cam_values, cam_names), f"the bag's {PARAMS_FILE}", True
+        mounts, source, adopt = mounts_from_parameters(cam_values, cam_names), f"the bag's {PARAMS_FILE}", False
     else:
         mounts = tuple(make_mount(_camera_name(t, i), topic=t) for i, t in enumerate(cloud_topics))
-        source, check = "identity (camera body frame = base_link)", False
-        if mounts:
-            warn(f"no {PARAMS_FILE} in the bag and no --rig: every PointCloud2 topic is a camera whose body frame "
-                 "is base_link (identity transform); pass --rig for the real camera transforms")
-    return ReplaySettings(p_values, n_values, tuple(mounts), source, check)
+        source, adopt = "each camera's frame_id (base_link: as it is; *_optical: at base_link looking forward)", True
+    return ReplaySettings(p_values, n_values, tuple(mounts), source, adopt)
 
 
 def _camera_name(topic: str, index: int) -> str:
@@ -268,10 +262,10 @@ def _aligned(raw: Any) -> Any:
     return raw
 
 
-def _ros_time(stamp: Any) -> Any:
+def _ros_time_ns(ns: int) -> Any:
     from builtin_interfaces.msg import Time
 
-    return Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec))
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
 def _seconds(stamp: Any) -> float:
@@ -286,16 +280,6 @@ class Output:
     msgtype: str
     t_ns: int
     data: bytes
-
-
-@dataclass
-class _Slot:
-    """perception_node's newest cloud of one camera (``_Latest``), deserialised on first use."""
-
-    mount: CameraMount
-    raw: bytes | None = None
-    msg: Any = None
-    processed: bool = True
 
 
 @dataclass
@@ -314,25 +298,25 @@ class ReplayStats:
 
 
 class ReplayEngine:
-    """perception_node + navigation_node driven by bag messages (module docstring)."""
+    """perception_node's and navigation_node's cores driven by bag messages (module docstring)."""
 
     def __init__(self, settings: ReplaySettings, warn: Warn = _stderr):
         self.s = settings
-        p, n = settings.perception, settings.navigation
-        self.estimator = AxisEstimator({k: p[k] for k in PERCEPTION_PARAMS.names})
-        self.poses = PoseHistory(n["pose_history"], n["max_extrapolation"])
-        self.slots = {m.topic: _Slot(m) for m in settings.mounts}
-        self.period_ns = int(round(1e9 / p["rate_hz"]))
-        self.next_tick: int | None = None
-        self.t_first: int | None = None
-        self.velocity: tuple[int, np.ndarray] | None = None  # (bag ns, v_map)
-        self.attitude: tuple[int, np.ndarray] | None = None  # (bag ns, R_map_base)
-        self.stats = ReplayStats()
-        self.terminated = False
-        self.last: AxisResult | None = None
         self._warn = warn
         self._warned: set[str] = set()
+        self.perception = PerceptionCore(settings.perception, settings.mounts,
+                                         warn=lambda key, text: self.warn_once(key, text))
+        self.navigation = NavigationCore(settings.navigation)
+        self.cameras = {m.topic: m for m in settings.mounts}
+        self._placed: set[str] = set()  # cameras whose frame_id was seen (adopt_frames)
+        self.pending_ns: int | None = None  # when the core's next token comes for a waiting cloud
+        self.t_first: int | None = None
+        self.stats = ReplayStats()
         self.store = typestore()
+
+    @property
+    def last(self) -> AxisResult | None:
+        return self.perception.last
 
     def warn_once(self, key: str, text: str) -> None:
         if key not in self._warned:
@@ -344,31 +328,29 @@ class ReplayEngine:
     def feed(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> list[Output]:
         """One recorded message; returns what the nodes published up to its time."""
         out: list[Output] = []
-        if self.next_tick is None:
+        if self.t_first is None:
             self.t_first = t_ns
-            self.next_tick = t_ns + self.period_ns
             out += self._latched(t_ns, False)
-        while self.next_tick <= t_ns:
-            out += self._tick(self.next_tick)
-            self.next_tick += self.period_ns
-        slot = self.slots.get(topic)
-        if slot is not None and msgtype == CLOUD_TYPE:
-            slot.raw, slot.msg, slot.processed = raw, None, False
+        while self.pending_ns is not None and self.pending_ns <= t_ns:
+            out += self._poll(self.pending_ns)
+        now = t_ns * 1e-9
+        mount = self.cameras.get(topic)
+        if mount is not None and msgtype == CLOUD_TYPE:
             self.stats.clouds += 1
+            if self._on_cloud(mount, raw, now):
+                out += self._poll(t_ns)
         elif topic == POSE_TOPIC and msgtype == POSE_TYPE:
-            self._on_pose(t_ns, raw)
+            self._on_pose(now, raw)
         elif topic == VELOCITY_TOPIC and msgtype == TWIST_TYPE:
             msg = self._deserialize(raw, msgtype, topic)
             if msg is not None:
                 lin = msg.twist.linear
-                self.velocity = (t_ns, np.array([lin.x, lin.y, lin.z], dtype=float))
+                self.perception.on_velocity((lin.x, lin.y, lin.z), now)
         return out
 
     def finish(self) -> list[Output]:
-        """The timer's last tick after the end of the bag (processes a cloud still pending)."""
-        if self.next_tick is None:
-            return []
-        return self._tick(self.next_tick)
+        """The cloud still waiting for a token at the end of the bag, processed when it comes."""
+        return self._poll(self.pending_ns) if self.pending_ns is not None else []
 
     def _deserialize(self, raw: bytes, msgtype: str, topic: str) -> Any:
         try:
@@ -379,106 +361,78 @@ class ReplayEngine:
                            f"({type(exc).__name__}: {str(exc)[:80]}); further ones are counted")
             return None
 
-    def _on_pose(self, t_ns: int, raw: bytes) -> None:
+    def _on_cloud(self, mount: CameraMount, raw: bytes, now: float) -> bool:
+        try:
+            msg = cloud_from_cdr(_aligned(raw))
+            points = decode_view(msg)
+        except CloudFormatError as exc:
+            self.stats.corrupt += 1
+            self.perception.on_malformed(mount.name, str(exc))
+            return False
+        if self.s.adopt_frames and mount.name not in self._placed:
+            self._adopt(mount, msg.frame_id)
+        self._placed.add(mount.name)
+        self.perception.on_cloud(mount.name, points, msg.sec * 1_000_000_000 + msg.nanosec, msg.frame_id, now)
+        return True
+
+    def _adopt(self, mount: CameraMount, frame_id: str) -> None:
+        """No camera transforms were given: place the camera by its first cloud's frame_id."""
+        base = self.s.perception["base_frame"]
+        if frame_id == base:
+            self.warn_once(f"adopt{mount.name}", f"camera {mount.name} ({mount.topic}): clouds in {base}, used as "
+                           "they are (no transform)")
+            return
+        if frame_id.endswith("_optical"):
+            placed = make_mount(mount.name, mount.model, mount.topic, frame_id)
+            self.perception.set_mount(placed)
+            self.cameras[mount.topic] = placed
+            self.warn_once(f"adopt{mount.name}", f"no {PARAMS_FILE} in the bag and no --rig: camera {mount.name} "
+                           f"({mount.topic}, frame {frame_id}) is placed at {base} looking forward; pass --rig "
+                           "for its real transform")
+            return
+        raise InputError(f"{mount.topic}: clouds in frame '{frame_id}', which is neither {base} nor an *_optical "
+                         f"camera frame, and the bag has no {PARAMS_FILE}: pass --rig RIG, or -p "
+                         f"{mount.name}.frame={frame_id} with -p {mount.name}.translation=[x,y,z] and -p "
+                         f"{mount.name}.optical_rotation=[x,y,z,w] (its pose in {base})")
+
+    def _on_pose(self, now: float, raw: bytes) -> None:
         msg = self._deserialize(raw, POSE_TYPE, POSE_TOPIC)
         if msg is None:
             return
         p, q = msg.pose.position, msg.pose.orientation
-        pos = np.array([p.x, p.y, p.z], dtype=float)
-        quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
-        # navigation_node._on_pose: finite, unit quaternion
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)) and abs(np.linalg.norm(quat) - 1) < 1e-2):
+        if not self.navigation.on_pose(_seconds(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)):
             self.stats.corrupt += 1
             self.warn_once("badpose", "dropping a malformed /vehicle/pose (non-finite or not a unit quaternion)")
             return
-        self.poses.add(Pose(_seconds(msg.header.stamp), pos, quat))
-        self.attitude = (t_ns, quat_to_matrix(quat))
+        self.perception.on_attitude((q.x, q.y, q.z, q.w), now)
         self.stats.poses += 1
 
-    # perception_node ------------------------------------------------------------------------
+    # the cores' outputs ---------------------------------------------------------------------
 
-    def velocity_base(self, now_ns: int) -> np.ndarray | None:
-        """perception_node.velocity_base at bag time ``now_ns``."""
-        if self.velocity is None or self.attitude is None:
-            return None
-        timeout = self.s.perception["velocity_timeout"]
-        (tv, v_map), (ta, R_map_base) = self.velocity, self.attitude
-        if (now_ns - tv) * 1e-9 > timeout or (now_ns - ta) * 1e-9 > timeout:
-            return None
-        return R_map_base.T @ v_map
+    def _poll(self, t_ns: int) -> list[Output]:
+        poll = self.perception.poll(t_ns * 1e-9)
+        self.pending_ns = None if poll.retry_in is None else t_ns + max(1, int(round(poll.retry_in * 1e9)))
+        return self._outputs(poll.output, t_ns) if poll.output is not None else []
 
-    def _cloud(self, slot: _Slot) -> Any:
-        """The slot's cloud read from its CDR in place (perception_node's reader), once."""
-        if slot.msg is None and slot.raw is not None:
-            try:
-                slot.msg = cloud_from_cdr(_aligned(slot.raw))
-            except CloudFormatError as exc:
-                self.stats.corrupt += 1
-                self.warn_once(f"corrupt{slot.mount.topic}", f"dropping a {slot.mount.topic} message that does not "
-                               f"deserialise ({exc}); further ones are counted")
-            slot.raw = None
-        return slot.msg
-
-    def _views(self) -> tuple[list[CloudView], Any]:
-        """perception_node._views: the newest clouds within max_age of the newest one."""
-        fresh = [(s.mount, s) for s in self.slots.values() if self._cloud(s) is not None]
-        if not fresh:
-            return [], None
-        stamps = {m.name: _seconds(s.msg) for m, s in fresh}  # a CdrCloud holds its stamp's sec, nanosec
-        newest = max(stamps.values())
-        views, stamp, best = [], None, -math.inf
-        for m, slot in fresh:
-            msg = slot.msg
-            if newest - stamps[m.name] > self.s.perception["max_age"]:
-                continue
-            if self.s.check_frames and msg.frame_id != m.frame:
-                if not slot.processed:
-                    self.stats.malformed += 1
-                    self.warn_once("frame", f"camera {m.name}: dropping clouds in frame '{msg.frame_id}' "
-                                   f"(expected '{m.frame}')")
-                slot.processed = True
-                continue
-            try:
-                pts = decode_view(msg)
-            except CloudFormatError as exc:
-                if not slot.processed:
-                    self.stats.malformed += 1
-                    self.warn_once("malformed", f"camera {m.name}: dropping a malformed PointCloud2: {exc}")
-                slot.processed, slot.msg = True, None
-                continue
-            views.append(CloudView(pts, m.R_base_optical, m.t_base_optical))
-            if stamps[m.name] > best:
-                best, stamp = stamps[m.name], msg
-        return views, stamp
-
-    def _tick(self, t_ns: int) -> list[Output]:
-        """perception_node.process at bag time ``t_ns`` (and navigation_node on its axis)."""
-        if all(s.processed for s in self.slots.values()):
-            return []
-        views, stamp = self._views()
-        for s in self.slots.values():
-            s.processed = True
-        if not views:
-            return []
+    def _outputs(self, po: PerceptionOutput, t_ns: int) -> list[Output]:
         from tunnel_perception.messages import axis_pose, candidate_markers, sections_cloud
 
-        result = self.estimator.estimate_views(views, self.velocity_base(t_ns))
-        self.last = result
+        result = po.result
         st = self.stats
         st.frames += 1
         st.perception_s += result.latency_s
         st.modes[result.mode] = st.modes.get(result.mode, 0) + 1
         frame = self.s.perception["base_frame"]
-        ros_stamp = _ros_time(stamp)
+        ros_stamp = _ros_time_ns(po.stamp_ns)
         out: list[Output] = []
         if result.valid:
             st.valid += 1
             axis = axis_pose(result, ros_stamp, frame)
             out.append(Output("/perception/axis", POSE_TYPE, t_ns, serialize(axis)))
-            out += self._navigate(axis, t_ns)
-        if result.terminated and not self.terminated:
-            self.terminated = True
+            out += self._navigate(po, t_ns, ros_stamp)
+        if po.terminated_now:
             st.terminated_at = (t_ns - (self.t_first or t_ns)) * 1e-9
+            self.navigation.on_terminated(True)
             out += self._latched(t_ns, True)
         if self.s.perception["debug"]:
             out.append(Output("/perception/debug/points", MARKERS_TYPE, t_ns,
@@ -495,35 +449,20 @@ class ReplayEngine:
         return [Output("/perception/terminated", BOOL_TYPE, t_ns, data),
                 Output("/navigation/terminated", BOOL_TYPE, t_ns, data)]
 
-    # navigation_node ------------------------------------------------------------------------
+    def _navigate(self, po: PerceptionOutput, t_ns: int, ros_stamp: Any) -> list[Output]:
+        """navigation_node on the axis estimate: the goal and law (6) velocity in map at the cloud's time."""
+        from tunnel_navigation.navigation_node import goal_messages
 
-    def _navigate(self, axis: Any, t_ns: int) -> list[Output]:
-        """navigation_node._on_axis: the goal and law (6) velocity in map at the cloud's time."""
-        from geometry_msgs.msg import PoseStamped, TwistStamped
-
-        n = self.s.navigation
-        g1 = np.array([axis.pose.position.x, axis.pose.position.y, axis.pose.position.z], dtype=float)
-        q = axis.pose.orientation
-        quat = np.array([q.x, q.y, q.z, q.w], dtype=float)
-        pose = self.poses.at(_seconds(axis.header.stamp))
-        if pose is None:
-            self.stats.dropped_no_pose += 1
+        r = po.result
+        before = self.navigation.counts.dropped_no_pose
+        cmd = self.navigation.on_axis(po.stamp_ns * 1e-9, r.g1, axis_direction(r.g1, r.g2))
+        if cmd is None:
+            if self.navigation.counts.dropped_no_pose > before:
+                self.stats.dropped_no_pose += 1
+            else:
+                self.stats.corrupt += 1
             return []
-        g1_map, g2_map = axis_in_map(g1, quat_to_matrix(quat)[:, 0], pose, n["d2"] - n["d1"])
-        try:
-            cmd = navigation_command(g1_map, g2_map, pose.position, n["v"], n["r"], n["beta0"], n["delta"])
-        except ValueError:
-            self.stats.corrupt += 1
-            return []
-        goal = PoseStamped()
-        goal.header.stamp = axis.header.stamp
-        goal.header.frame_id = "map"
-        goal.pose.position.x, goal.pose.position.y, goal.pose.position.z = map(float, cmd.goal_position)
-        (goal.pose.orientation.x, goal.pose.orientation.y, goal.pose.orientation.z,
-         goal.pose.orientation.w) = map(float, cmd.goal_orientation)
-        vel = TwistStamped()
-        vel.header = goal.header
-        vel.twist.linear.x, vel.twist.linear.y, vel.twist.linear.z = map(float, cmd.velocity)
+        goal, vel = goal_messages(cmd, ros_stamp)
         self.stats.goals += 1
         return [Output("/navigation/goal", POSE_TYPE, t_ns, serialize(goal)),
                 Output("/navigation/velocity", TWIST_TYPE, t_ns, serialize(vel))]

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 
 from tunnel_bringup.bag_io import BAG_VERSION, PARAMS_FILE, add_connection, storage_plugin, topic_spec
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix, unit
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_from_yaw, quat_to_matrix, unit
 
 #: The committed sample (tests use it): bags/samples/<SAMPLE_NAME>.
 SAMPLE_NAME = "lab2_d435"

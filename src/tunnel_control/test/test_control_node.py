@@ -25,8 +25,8 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp  # noqa: E402
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState  # noqa: E402
-from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[3]
 EXE = REPO / "install" / "tunnel_control" / "lib" / "tunnel_control" / "control_node"

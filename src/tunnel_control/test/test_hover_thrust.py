@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
+from tunnel_common.errors import ParameterError
 from tunnel_control.control_core import CONTROL_PARAMS, ControlCore
 from tunnel_control.hover_thrust import HOVER_THRUST_PARAMS, HoverThrustEstimator, HoverThrustFilter
 from tunnel_control.mission import MissionState
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState
-from tunnel_navigation.errors import ParameterError
 
 G = 9.81
 LEVEL = np.array([0.0, 0.0, 0.0, 1.0])

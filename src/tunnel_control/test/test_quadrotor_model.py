@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_from_rpy, rpy_from_quat
 from tunnel_control.quadrotor_model import (
     QUADROTOR_PARAMS,
     QuadrotorModel,
@@ -14,7 +15,6 @@ from tunnel_control.quadrotor_model import (
     QuadrotorState,
     mass_normalised_thrust,
 )
-from tunnel_navigation.geometry import quat_from_rpy, rpy_from_quat
 
 
 def test_hover_thrust_holds_altitude():
@@ -84,7 +84,7 @@ def test_bad_inputs_do_not_break_the_model():
 def test_params_validation():
     p = QuadrotorParams.from_params({"hover_thrust": "0.45", "inertia": [0.01, 0.01, 0.02]}, ground_z=0.1)
     assert p.hover_thrust == 0.45 and p.ground_z == 0.1 and p.inertia == (0.01, 0.01, 0.02)
-    from tunnel_navigation.errors import ParameterError
+    from tunnel_common.errors import ParameterError
 
     with pytest.raises(ParameterError):
         QUADROTOR_PARAMS.validate({"hover_thrust": 1.5})

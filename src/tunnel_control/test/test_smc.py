@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from tunnel_common.errors import ParameterError
+from tunnel_common.geometry import quat_to_matrix, yaw_from_quat
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState, normalised_thrust
 from tunnel_control.smc import CONTROLLER_PARAMS, Reference, SlidingModeController, desired_rotation
-from tunnel_navigation.errors import ParameterError
-from tunnel_navigation.geometry import quat_to_matrix, yaw_from_quat
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -33,7 +33,7 @@ def test_attitude_and_thrust_round_trip_a_cmd(seed):
 
 
 def _quat(R):
-    from tunnel_navigation.geometry import matrix_to_quat
+    from tunnel_common.geometry import matrix_to_quat
 
     return matrix_to_quat(R)
 

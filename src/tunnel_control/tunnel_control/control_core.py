@@ -20,13 +20,13 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.geometry import angle_between, quat_from_yaw, unit, wrap_angle, yaw_from_quat
+from tunnel_common.params import Param, ParamSet
 from tunnel_control.hover_thrust import HOVER_THRUST_PARAMS, HoverThrustEstimator
 from tunnel_control.mission import MISSION_PARAMS, Mission, MissionInputs, MissionState, MissionStep, Track
 from tunnel_control.reference import TRAJECTORY_PARAMS, ReferenceGenerator
 from tunnel_control.smc import CONTROLLER_PARAMS, AttitudeThrust, Reference, SlidingModeController
 from tunnel_control.trapezoid import YawRamp
-from tunnel_navigation.geometry import angle_between, quat_from_yaw, unit, wrap_angle, yaw_from_quat
-from tunnel_navigation.params import Param, ParamSet
 
 LOOP_PARAMS = ParamSet(
     "control loop",

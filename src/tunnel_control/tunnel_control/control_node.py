@@ -46,10 +46,8 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Bool, Header, String
 from std_srvs.srv import Trigger
 
-from tunnel_control.control_core import CONTROL_PARAMS, ControlCore
-from tunnel_control.mission import ACTIONS, MissionState
-from tunnel_navigation.geometry import quat_to_matrix
-from tunnel_navigation.node_support import (
+from tunnel_common.geometry import quat_to_matrix
+from tunnel_common.node_support import (
     COMMAND_QOS,
     LATCHED_QOS,
     SENSOR_QOS,
@@ -60,7 +58,10 @@ from tunnel_navigation.node_support import (
     seconds_to_stamp,
     stamp_to_seconds,
 )
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.params import Param, ParamSet
+from tunnel_common.throttle import WarningThrottle
+from tunnel_control.control_core import CONTROL_PARAMS, ControlCore
+from tunnel_control.mission import ACTIONS, MissionState
 
 HEARTBEAT_TOPIC = "/perception/heartbeat"
 HEARTBEAT_SOURCES = ("perception", "clouds")
@@ -87,7 +88,7 @@ class ControlNode(Node):
         super().__init__("control_node", **kwargs)
         self.p = declare_parameters(self, CONTROL_NODE_PARAMS)
         self.core = ControlCore(self.p)
-        self._warned: dict[str, float] = {}
+        self._warnings = WarningThrottle(self.get_logger().warning, self.p["warn_period"])
         self.counts = {"setpoints": 0, "goals": 0, "goals_dropped": 0, "velocity_dropped": 0, "pose_dropped": 0,
                        "requests": 0, "request_failures": 0}
         self.answers: dict[str, str] = {}
@@ -126,10 +127,7 @@ class ControlNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _warn(self, key: str, text: str) -> None:
-        t = time.monotonic()
-        if t - self._warned.get(key, -math.inf) >= self.p["warn_period"]:
-            self._warned[key] = t
-            self.get_logger().warning(text)
+        self._warnings.warn(key, text)
 
     def _frame_ok(self, msg: Any, what: str) -> bool:
         if msg.header.frame_id != self.p["frame_id"]:

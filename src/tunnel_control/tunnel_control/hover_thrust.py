@@ -46,8 +46,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+from tunnel_common.params import Param, ParamSet, require
 from tunnel_control.smc import CONTROLLER_PARAMS
-from tunnel_navigation.params import Param, ParamSet, require
 
 HOVER_THRUST_PARAMS = ParamSet(
     "hover-thrust estimator",

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from tunnel_navigation.params import Param, ParamSet, require
+from tunnel_common.params import Param, ParamSet, require
 
 
 class MissionState(StrEnum):

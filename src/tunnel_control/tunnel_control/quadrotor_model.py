@@ -38,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
+from tunnel_common.params import Param, ParamSet
 
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -27,10 +27,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from tunnel_common.params import Param, ParamSet, require
 from tunnel_control.minimum_jerk import MinJerkSegment
 from tunnel_control.smc import Reference
 from tunnel_control.trapezoid import StraightSegment, YawRamp
-from tunnel_navigation.params import Param, ParamSet, require
 
 TRAJECTORY_MODES = ("minjerk", "trapezoid", "velocity")
 HISTORY_S = 2.0  # how long finished pieces stay sampleable

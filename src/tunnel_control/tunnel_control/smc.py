@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.geometry import matrix_to_quat, quat_to_matrix
+from tunnel_common.params import Param, ParamSet, require
 from tunnel_control.quadrotor_model import normalised_thrust
-from tunnel_navigation.geometry import matrix_to_quat, quat_to_matrix
-from tunnel_navigation.params import Param, ParamSet, require
 
 E3 = np.array([0.0, 0.0, 1.0])
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.geometry import wrap_angle
+from tunnel_common.geometry import wrap_angle
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,8 @@ import socket
 
 import pytest
 
+from tunnel_common.errors import InputError
 from tunnel_mavlink_bridge.fcu_url import DEFAULT_BAUD, FcuUrl, check_fcu_available, parse_fcu_url
-from tunnel_navigation.errors import InputError
 
 
 @pytest.mark.parametrize(("text", "expected"), [

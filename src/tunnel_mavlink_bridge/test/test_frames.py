@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix, rpy_from_quat
 from tunnel_mavlink_bridge.frames import (
     R_FLU_FRD,
     R_NED_ENU,
@@ -25,7 +26,6 @@ from tunnel_mavlink_bridge.frames import (
     yaw_enu_to_ned,
     yaw_ned_to_enu,
 )
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix, rpy_from_quat
 
 RNG = np.random.default_rng(20220835)
 N = 400

@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_from_rpy
 from tunnel_mavlink_bridge.frames import ros_attitude_to_mavlink
 from tunnel_mavlink_bridge.setpoints import (
     BURST_FACTOR,
@@ -24,7 +25,6 @@ from tunnel_mavlink_bridge.setpoints import (
     encode_attitude_target,
     make_setpoint,
 )
-from tunnel_navigation.geometry import quat_from_rpy
 
 
 def test_fields_type_mask_frames_and_clamp():

@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_from_rpy
 from tunnel_mavlink_bridge import px4
 from tunnel_mavlink_bridge.frames import enu_to_ned, ros_attitude_to_mavlink
 from tunnel_mavlink_bridge.telemetry import TelemetryDecoder
 from tunnel_mavlink_bridge.timesync import TimeSync, reply
 from tunnel_mavlink_bridge.vision import VisionForwarder
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.geometry import quat_from_rpy
 
 MS = 1_000_000
 

@@ -17,7 +17,7 @@ import os
 import socket
 from dataclasses import dataclass
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 DEFAULT_BAUD = 921600
 _FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a serial device /dev/NAME[,BAUD]"

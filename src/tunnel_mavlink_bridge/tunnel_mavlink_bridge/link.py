@@ -24,9 +24,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from tunnel_common.errors import InputError
 from tunnel_mavlink_bridge.fcu_url import FcuUrl, check_fcu_available
 from tunnel_mavlink_bridge.wire import SigningGuard, enable_signing, mavlink, open_connection
-from tunnel_navigation.errors import InputError
 
 MessageHandler = Callable[[Any], None]
 LinkHandler = Callable[[bool, str], None]

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import sys
 import threading
-import time
 from typing import Any
 
 from builtin_interfaces.msg import Time
@@ -29,11 +28,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
-from tunnel_mavlink_bridge.bridge import MavlinkBridge
-from tunnel_mavlink_bridge.commands import CommandOutcome
-from tunnel_mavlink_bridge.params import BRIDGE_PARAMS, BridgeConfig
-from tunnel_mavlink_bridge.telemetry import VehiclePose, VehicleState
-from tunnel_navigation.node_support import (
+from tunnel_common.node_support import (
     COMMAND_QOS,
     LATCHED_QOS,
     SENSOR_QOS,
@@ -43,6 +38,11 @@ from tunnel_navigation.node_support import (
     run_node,
     stamp_to_seconds,
 )
+from tunnel_common.throttle import WarningThrottle
+from tunnel_mavlink_bridge.bridge import MavlinkBridge
+from tunnel_mavlink_bridge.commands import CommandOutcome
+from tunnel_mavlink_bridge.params import BRIDGE_PARAMS, BridgeConfig
+from tunnel_mavlink_bridge.telemetry import VehiclePose, VehicleState
 
 NODE_NAME = "mavlink_bridge_node"
 WARN_THROTTLE_S = 2.0
@@ -53,7 +53,7 @@ class _ThrottledLog:
 
     def __init__(self, logger: Any):
         self._logger = logger
-        self._last: dict[str, float] = {}
+        self._warnings = WarningThrottle(logger.warning, WARN_THROTTLE_S)
 
     def info(self, text: str) -> None:
         self._logger.info(text)
@@ -62,11 +62,7 @@ class _ThrottledLog:
         self._logger.error(text)
 
     def warning(self, text: str) -> None:
-        key = text[:48]
-        now = time.monotonic()
-        if now - self._last.get(key, -1e9) >= WARN_THROTTLE_S:
-            self._last[key] = now
-            self._logger.warning(text)
+        self._warnings.warn(text[:48], text)
 
 
 def _stamp(ns: int) -> Time:

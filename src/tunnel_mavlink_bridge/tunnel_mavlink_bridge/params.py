@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from tunnel_common.params import Param, ParamSet, require
 from tunnel_mavlink_bridge.fcu_url import parse_fcu_url
 from tunnel_mavlink_bridge.link import LinkConfig
 from tunnel_mavlink_bridge.telemetry import POSE_SOURCES
 from tunnel_mavlink_bridge.vision import VISION_MESSAGES
 from tunnel_mavlink_bridge.wire import load_signing_key
-from tunnel_navigation.params import Param, ParamSet, require
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 EKF_ORIGIN_POLICIES = ("auto", "always", "never")

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.geometry import quat_to_matrix
 from tunnel_mavlink_bridge.frames import frd_to_flu, mavlink_attitude_to_ros, ned_to_enu, wxyz_to_xyzw
 from tunnel_mavlink_bridge.timesync import TimeSync
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.geometry import quat_to_matrix
 
 POSE_SOURCES = ("local_position", "odometry")
 ESTIMATOR_REQUIRED = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_VELOCITY_VERT

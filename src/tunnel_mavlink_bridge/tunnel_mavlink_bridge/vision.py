@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.geometry import rpy_from_quat
 from tunnel_mavlink_bridge.frames import (
     attitude_enu_flu_to_ned_frd,
     covariance_urt,
@@ -26,7 +27,6 @@ from tunnel_mavlink_bridge.frames import (
     xyzw_to_wxyz,
 )
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.geometry import rpy_from_quat
 
 VISION_MESSAGES = ("odometry", "vision_position_estimate")
 RATE_TOLERANCE = 0.9  # forward when 90 % of a period has passed: a camera at exactly `rate` is not halved

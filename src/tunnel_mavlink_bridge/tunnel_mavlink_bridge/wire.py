@@ -23,7 +23,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # imported after MAVLINK20 is set
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)

@@ -3,15 +3,9 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.axis_goal import (
-    Pose,
-    PoseHistory,
-    axis_in_map,
-    direction_quaternion,
-    navigation_command,
-    slerp,
-)
-from tunnel_navigation.geometry import angle_between, quat_from_yaw, quat_to_matrix
+from tunnel_common.geometry import angle_between, quat_from_yaw, quat_to_matrix
+from tunnel_common.poses import Pose, PoseHistory, slerp
+from tunnel_navigation.axis_goal import axis_in_map, direction_quaternion, navigation_command
 
 
 def test_direction_quaternion_points_x_along_d():

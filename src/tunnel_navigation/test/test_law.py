@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.geometry import angle_between, rotate_toward, unit
+from tunnel_common.geometry import angle_between, rotate_toward, unit
 from tunnel_navigation.law import (
     MODE_COAST,
     MODE_END,

@@ -8,8 +8,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from std_msgs.msg import Bool
 
-from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix
-from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, seconds_to_stamp
+from tunnel_common.geometry import quat_from_yaw, quat_to_matrix
+from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, seconds_to_stamp
 from tunnelnav_testing import RosProbe, node_executable, start_node, stop_process
 
 pytestmark = pytest.mark.ros

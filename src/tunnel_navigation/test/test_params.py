@@ -2,9 +2,9 @@ import math
 
 import pytest
 
-from tunnel_navigation.errors import ParameterError
+from tunnel_common.errors import ParameterError
+from tunnel_common.params import Param, ParamSet, parse_assignments
 from tunnel_navigation.law import NAVIGATION_PARAMS
-from tunnel_navigation.params import Param, ParamSet, parse_assignments
 
 
 def test_defaults_validate():

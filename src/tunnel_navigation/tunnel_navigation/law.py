@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.geometry import angle_between, distance_to_line, unit
-from tunnel_navigation.params import Param, ParamSet, require
-from tunnel_navigation.sections import Sections, extract_sections, heading_from_velocity
+from tunnel_common.geometry import angle_between, distance_to_line, unit
+from tunnel_common.params import Param, ParamSet, require
+from tunnel_perception.sections import Sections, extract_sections, heading_from_velocity
 
 MODE_M1 = "M1"
 MODE_M2 = "M2"

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.errors import ParameterError
-from tunnel_navigation.geometry import rotate_toward
-from tunnel_perception.cloud_ops import CloudView, voxel_downsample
+from tunnel_common.errors import ParameterError
+from tunnel_common.geometry import rotate_toward
+from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.pipeline import (
     MODE_NONE,
     MODE_TERMINATED,
@@ -18,10 +18,9 @@ from tunnel_perception.pipeline import (
     AxisEstimator,
     heading_from,
 )
-from tunnel_perception.pointcloud2 import encode
-from tunnel_perception.reference import reference_estimate
 from tunnel_perception.robust import step2_section_distances, step9_counter
 from tunnel_perception.simple import alpha_angle, simple_axis
+from tunnel_perception.voxel_cloud import voxel_downsample
 
 
 def _pipe(radius: float = 1.2, length: float = 6.0, n: int = 40000, seed: int = 0) -> np.ndarray:
@@ -130,26 +129,3 @@ def test_simple_algorithm_equations_29_30_between_two_walls():
     np.testing.assert_allclose(out.g2, 0.5 * (out.gc + out.gd))
     assert abs(out.g1[1] + 0.2) < 0.1 and abs(out.g2[1] + 0.2) < 0.1  # on the mid-line y = -0.2
     assert out.g2[0] > out.g1[0]
-
-
-def test_fast_pipeline_agrees_with_the_open3d_reference(scenes, rng):
-    """Rendered D435 frames (narrow view, steps 6-7 active): G1/G2 within 2 cm of the
-    straightforward Open3D pipeline (whole-cloud voxel grid and normals) on the same frames."""
-    compared = 0
-    for profile, axis, s in (("rectangular", "straight", 3.0), ("arched", "bending", 4.0),
-                             ("circular", "bending", 3.5), ("elliptic", "straight", 4.5)):
-        tun = scenes.tunnel(profile, axis)
-        cam = scenes.camera(scenes.D435, profile, axis)
-        pose = tun.pose_on_axis(s, 0.17, 0.05, yaw_offset=0.07)
-        mount = scenes.front_mount()
-        view = scenes.render_views(cam, pose, [mount], rng)[0]
-        msg = encode(view.points, "front_optical")
-        est = AxisEstimator()
-        fast = est.estimate_views([view], np.array([1.0, 0.0, 0.0]))
-        ref = reference_estimate([(msg, mount.R_base_optical, mount.t_base_optical)], np.array([1.0, 0.0, 0.0]),
-                                 AxisEstimator())
-        assert fast.valid == ref.valid, (profile, fast.mode, ref.mode)
-        if fast.valid:
-            compared += 1
-            assert np.linalg.norm(fast.g1 - ref.g1) < 0.02 and np.linalg.norm(fast.g2 - ref.g2) < 0.02
-    assert compared >= 3

@@ -174,7 +174,7 @@ def test_no_kernel_compiles_in_a_cycle_after_warm_up(padded, organized, as_bytes
     from tunnel_perception.pipeline import AxisEstimator
 
     kernels.warm_up()
-    from tunnel_navigation.sections import _kernel as sections_kernel
+    from tunnel_perception.sections import _kernel as sections_kernel
 
     compiled = (*kernels.COMPILED, sections_kernel())
     before = {k: len(k.signatures) for k in compiled}

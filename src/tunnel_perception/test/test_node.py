@@ -27,8 +27,8 @@ from sensor_msgs.msg import PointCloud2  # noqa: E402
 from std_msgs.msg import Bool, Header  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix  # noqa: E402
-from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp  # noqa: E402
+from tunnel_common.geometry import quat_from_yaw, quat_to_matrix  # noqa: E402
+from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, seconds_to_stamp  # noqa: E402
 from tunnel_perception.pipeline import AxisEstimator  # noqa: E402
 from tunnel_perception.pointcloud2 import encode  # noqa: E402
 from tunnel_perception.rig import make_mount  # noqa: E402
@@ -189,7 +189,7 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
 def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
     """rate_hz = 0.01: the budget holds BURST estimates and gains one every 100 s. The first clouds
     are processed when they arrive; after BURST of them the clouds of the next seconds are not."""
-    from tunnel_perception.node import BURST
+    from tunnel_perception.core import BURST
 
     h = graph({"rate_hz": "0.01"}, ["front"])
     front = make_mount("front")

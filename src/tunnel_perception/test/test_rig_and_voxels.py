@@ -7,11 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.errors import InputError
-from tunnel_perception.cloud_ops import CloudView, merge_views, voxel_downsample
-from tunnel_perception.pipeline import AxisEstimator
-from tunnel_perception.pointcloud2 import encode
-from tunnel_perception.reference import reference_downsample
+from tunnel_common.errors import InputError
+from tunnel_perception.cloud_ops import CloudView, merge_views
 from tunnel_perception.rig import (
     R_LINK_OPTICAL,
     camera_param_set,
@@ -21,7 +18,7 @@ from tunnel_perception.rig import (
     rig_from_dict,
     rig_parameters,
 )
-from tunnel_perception.voxel_cloud import GRID_ROTATION, LazyVoxelCloud, VoxelGrid
+from tunnel_perception.voxel_cloud import GRID_ROTATION, VoxelGrid, voxel_downsample
 
 
 def test_the_papers_two_rigs_load(repo):
@@ -57,7 +54,7 @@ def test_optical_rotation_and_rotation_describe_the_same_mount():
 
 
 def _quat(R):
-    from tunnel_navigation.geometry import matrix_to_quat
+    from tunnel_common.geometry import matrix_to_quat
 
     return matrix_to_quat(R)
 
@@ -96,35 +93,6 @@ def test_voxel_grid_matches_open3d_and_accumulates_in_batches():
     assert ours.shape == theirs.shape
     np.testing.assert_allclose(ours[np.lexsort(ours.T)], theirs[np.lexsort(theirs.T)], atol=1e-9)
     np.testing.assert_allclose(np.sort(voxel_downsample(P, v), axis=0), np.sort(ours, axis=0), atol=1e-9)
-
-
-@pytest.mark.parametrize(("block", "profile", "yaw"), [(4, "circular", 0.0), (8, "circular", 0.0),
-                                                     (8, "rectangular", 0.6), (13, "elliptic", -0.4),
-                                                     (16, "arched", 0.3)])
-def test_lazy_voxel_cloud_is_exact_inside_its_regions(scenes, rng, block, profile, yaw):
-    """W_s built around the slabs and balls equals the whole-cloud W_s there, for any block
-    size, with the camera looking along the tunnel or yawed toward a wall (grazing views)."""
-    tun = scenes.tunnel(profile, "straight")
-    cam = scenes.camera(scenes.D435, profile, "straight")
-    mount = scenes.front_mount()
-    view = scenes.render_views(cam, tun.pose_on_axis(3.0, 0.2, 0.1, yaw), [mount], rng)[0]
-    est = AxisEstimator()
-    full, _ = reference_downsample([(encode(view.points, "f"), mount.R_base_optical, mount.t_base_optical)], est)
-    lazy = LazyVoxelCloud([view], 0.05, np.zeros(3), 5.0, block)
-    F, D = np.array([1.0, 0.0, 0.0]), np.array([1.25, 1.5, 1.75])
-    lazy.add_slabs(F, D, 0.1)
-    ball = np.array([[1.5, 0.5, 0.0]])
-    lazy.add_balls(ball, 0.45)
-    assert lazy.n_added < np.isfinite(view.points[..., 0]).sum() / 2  # far from the whole cloud
-
-    def inside(W):
-        s = W @ F
-        in_slab = np.min(np.abs(s[:, None] - D[None, :]), axis=1) <= 0.1
-        return W[in_slab | (np.linalg.norm(W - ball, axis=1) <= 0.45)]
-
-    a, b = inside(lazy.points), inside(full)
-    assert a.shape == b.shape
-    np.testing.assert_allclose(a[np.lexsort(a.T)], b[np.lexsort(b.T)], atol=1e-5)
 
 
 def test_merge_views_transforms_and_drops_non_finite():

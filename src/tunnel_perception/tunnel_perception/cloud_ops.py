@@ -12,9 +12,9 @@ clouds that is ~600k points through three full passes. Here:
   the tests check G1/G2 against the full-resolution Open3D pipeline). ``stride`` 1 disables it.
 - :func:`merge_views` transforms only those samples into base_link and concatenates the
   cameras; non-finite points fall out there.
-- :func:`voxel_downsample` is an integer-hash voxel grid (:class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
-  one sort of int64 keys, sums by ``np.bincount``): the PCL/Open3D VoxelGrid result (centroid
-  of the points of each occupied voxel) without building a cloud object.
+- the voxel grid itself is :func:`tunnel_perception.voxel_cloud.voxel_downsample` (one sort of
+  int64 keys, sums by ``np.bincount``): the PCL/Open3D VoxelGrid result (centroid of the points of
+  each occupied voxel) without building a cloud object.
 """
 
 from __future__ import annotations
@@ -116,15 +116,3 @@ def range_crop(points: np.ndarray, c: np.ndarray, max_range: float) -> np.ndarra
     """The points within ``max_range`` of c (paper Section 6.1: within 5 m); NaN rows drop out."""
     rel = points - c
     return points.take(np.flatnonzero(sq_norms(rel) <= max_range * max_range), axis=0)
-
-
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Centroid of the points of every occupied voxel of size ``voxel`` (the voxel grid filter
-    of step 1; it also evens out the density that would bias the section centroids of step 4),
-    on the grid of :class:`tunnel_perception.voxel_cloud.VoxelGrid`. ``voxel`` <= 0 returns the
-    points unchanged."""
-    from tunnel_perception.voxel_cloud import downsample
-
-    if voxel <= 0 or points.shape[0] == 0:
-        return points
-    return downsample(points, voxel)

@@ -480,7 +480,7 @@ def warm_up() -> float:
     oriented_normals(cloud, nb, np.zeros(3))
     mean_normal_near(cloud, np.ascontiguousarray(cloud[1]), 3, 3, np.zeros(3))
     nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
-    from tunnel_navigation.sections import extract_sections  # steps 3-4 (compiled there, on first use)
+    from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)
     table = new_table(16)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.geometry import quat_from_rpy
+from tunnel_common.geometry import quat_from_rpy
 from tunnel_perception.pipeline import AxisResult
 from tunnel_perception.pointcloud2 import encode
 from tunnel_perception.robust import ADJUSTED, ADJUSTED_INVALID, INVALID, VALID

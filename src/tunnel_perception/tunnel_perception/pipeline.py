@@ -26,13 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.params import Param, ParamSet, require, strictly_increasing
+from tunnel_common.params import Param, ParamSet, require, strictly_increasing
 from tunnel_perception import kernels
-from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points, voxel_downsample
+from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points
 from tunnel_perception.neighbours import NormalsFn, lazy_mean_normal, mean_normal_from
 from tunnel_perception.robust import Candidate, robust_axis, step2_section_distances, step9_counter
 from tunnel_perception.simple import simple_axis
-from tunnel_perception.voxel_cloud import LazyVoxelCloud, StaticCloud
+from tunnel_perception.voxel_cloud import LazyVoxelCloud, StaticCloud, voxel_downsample
 
 ALGORITHMS = ("robust", "simple")
 #: AxisResult.mode: how G1/G2 were obtained this cycle.

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 # sensor_msgs/PointField datatypes
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)

@@ -40,9 +40,9 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import matrix_to_quat, rotation_from_spec
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import matrix_to_quat, rotation_from_spec
+from tunnel_common.params import Param, ParamSet
 
 #: Axes of ``<name>_optical`` in ``<name>_link``: optical z = link x (forward), optical x =
 #: -link y (right), optical y = -link z (down). Equals rpy (-pi/2, 0, -pi/2).

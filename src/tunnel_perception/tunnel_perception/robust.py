@@ -13,8 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
-from tunnel_navigation.sections import Sections, extract_sections
 from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
+from tunnel_perception.sections import Sections, extract_sections
 
 #: Candidate status, coloured as the markers of the paper's Fig. 14.
 VALID = "valid"  # a centroid of step 4 with clearance > d_safe (yellow)

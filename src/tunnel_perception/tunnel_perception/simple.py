@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tunnel_navigation.geometry import angle_between, rotate_toward
+from tunnel_common.geometry import angle_between, rotate_toward
 from tunnel_perception.cloud_ops import sq_norms
 
 

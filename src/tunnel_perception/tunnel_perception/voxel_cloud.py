@@ -204,9 +204,13 @@ _GRID_TO_BASE = np.ascontiguousarray(GRID_ROTATION.T)
 _TABLE_MIN = 1 << 14
 
 
-def downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """(M, 3) centroids of the occupied voxels of an (N, 3) base_link cloud on :class:`VoxelGrid`'s
-    grid, in one go: one sort of int64 keys, absolute sums by ``np.bincount``."""
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Centroid of the points of every occupied voxel of size ``voxel`` (the voxel grid filter of
+    step 1; it also evens out the density that would bias the section centroids of step 4): the
+    (M, 3) centroids of an (N, 3) base_link cloud on :class:`VoxelGrid`'s grid, in one go (one sort
+    of int64 keys, absolute sums by ``np.bincount``). ``voxel`` <= 0 returns the points unchanged."""
+    if voxel <= 0 or points.shape[0] == 0:
+        return points
     q = GRID_ROTATION @ np.asarray(points, dtype=np.float64).T
     lo = np.floor(np.fmin.reduce(q, axis=1) / voxel) - 1.0
     idx = (np.floor(q * (1.0 / voxel)) - lo[:, None]).astype(np.int64)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix
 from tunnel_sim import tunnel_mesh as tm
 from tunnel_sim.depth_camera import (
     D435,

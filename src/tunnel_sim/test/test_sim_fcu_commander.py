@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_to_matrix
 from tunnel_mavlink_bridge import px4
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.geometry import quat_to_matrix
 from tunnel_sim.sim_fcu_commander import CommanderConfig, OffboardSetpoint, Px4Commander
 from tunnel_sim.sim_fcu_control import PositionGains, position_setpoint, thrust_attitude
 from tunnel_sim.sim_fcu_dynamics import PointMassModel, make_dynamics

@@ -12,10 +12,10 @@ import time
 import numpy as np
 import pytest
 
+from tunnel_common.geometry import quat_from_yaw, quat_multiply
 from tunnel_mavlink_bridge import ardupilot
 from tunnel_mavlink_bridge.frames import mavlink_attitude_to_ros
 from tunnel_mavlink_bridge.wire import mavlink, open_connection
-from tunnel_navigation.geometry import quat_from_yaw, quat_multiply
 from tunnel_sim.sim_fcu import SimFcu, SimFcuConfig
 from tunnel_sim.sim_fcu_commander import CommanderConfig, OffboardSetpoint
 
@@ -137,7 +137,7 @@ def test_noise_has_the_requested_std():
 
 
 def test_knob_validation():
-    from tunnel_navigation.errors import InputError
+    from tunnel_common.errors import InputError
     for bad in ({"hover_thrust": 0.97}, {"hover_thrust": 0.04}, {"attitude_lag": 0.0}, {"position_noise": -1.0},
                 {"autopilot": "betaflight"}, {"telemetry_latency": 5.0}):
         with pytest.raises(InputError):

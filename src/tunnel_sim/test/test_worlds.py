@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import angle_between
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import angle_between
 from tunnel_sim.scoring import AxisTrack, WallSurface
 from tunnel_sim.worlds import SCENARIOS, builtin_world, load_world, save_world_ply
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.params import Param, ParamSet
 from tunnel_navigation.law import MODE_END, NAVIGATION_PARAMS, AxisFollower, kinematic_step
-from tunnel_navigation.params import Param, ParamSet
 from tunnel_sim.scoring import WallSurface
 from tunnel_sim.sensing import SENSING_MODES, LineOfSight, SlabIndex
 from tunnel_sim.worlds import World

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tunnel_navigation.geometry import rotate_toward, unit
+from tunnel_common.geometry import rotate_toward, unit
 from tunnel_sim import tunnel_mesh as tm
-from tunnel_sim.worlds import DEFAULT_DENSITY, World
+from tunnel_sim.world import DEFAULT_DENSITY, World
 
 SWEEP_HEIGHT = 0.6  # the plan curve is swept at this height; the floor is SWEEP_HEIGHT below it (z = 0)
 RING_SPACING = 0.05  # m between cross-sections

@@ -1,10 +1,12 @@
 """``tunnelnav sim --model quadrotor``: the closed loop of Sections 5-6 in one process, without ROS.
 
   world --(depth cameras of a rig, rendered every 1/camera_rate s at the simulated pose)-->
-  perception core (tunnel_perception.AxisEstimator, robust by default) --G1, G2 in base_link-->
-  goal in map --> tunnel_control.ControlCore (mission, trajectory generator, sliding-mode
-  controller at ``rate`` = 100 Hz) --attitude + thrust--> QuadrotorModel (11)-(14), integrated
-  in sub-steps of ``integration_step``.
+  tunnel_perception.core.PerceptionCore (perception_node's core: rate budget, merge, frames,
+  step 9's gating by the mission state; robust by default) --G1, G2 in base_link-->
+  tunnel_navigation.core.NavigationCore (navigation_node's core: the estimate placed in map with
+  the pose at its stamp, law (6)) --goal, velocity--> tunnel_control.ControlCore (mission,
+  trajectory generator, sliding-mode controller at ``rate`` = 100 Hz) --attitude + thrust-->
+  QuadrotorModel (11)-(14), integrated in sub-steps of ``integration_step``.
 
 The mission is flown as on the vehicle: the vehicle rests on the floor below the world's start,
 the preflight checks pass once clouds and pose flow, it arms, takes off to the start height,
@@ -35,19 +37,19 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_to_matrix, rpy_from_quat, unit
+from tunnel_common.params import Param, ParamSet
 from tunnel_control.control_core import CONTROL_PARAMS, ControlCore
 from tunnel_control.mission import NEAR_FLOOR, MissionState
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_to_matrix, rpy_from_quat, unit
-from tunnel_navigation.law import navigation_law
-from tunnel_navigation.params import Param, ParamSet
 from tunnel_perception.cloud_ops import CloudView, merge_views
-from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator
-from tunnel_perception.rig import Rig, load_rig, make_mount
+from tunnel_perception.core import CORE_PARAMS as PERCEPTION_CORE_PARAMS
+from tunnel_perception.rig import CameraMount, Rig, load_rig, make_mount
 from tunnel_sim.depth_camera import DepthCamera, camera_model, optical_pose
 from tunnel_sim.kinematic_sim import FlightLog
 from tunnel_sim.scoring import WallSurface, contact_height_position
+from tunnel_sim.sim_stack import SimulatedStack
 from tunnel_sim.worlds import World
 
 SIM_ONLY_PARAMS = ParamSet(
@@ -89,7 +91,7 @@ SIM_ONLY_PARAMS = ParamSet(
 
 #: ``--model quadrotor`` parameters: control (tunnel_control), perception (tunnel_perception) and the
 #: simulation's own. Names follow the paper (v_avg, d1, d2, n_sections, epsilon, d_safe, ...).
-QUADROTOR_SIM_PARAMS = CONTROL_PARAMS.merged(PERCEPTION_PARAMS, SIM_ONLY_PARAMS, name="quadrotor")
+QUADROTOR_SIM_PARAMS = CONTROL_PARAMS.merged(PERCEPTION_CORE_PARAMS, SIM_ONLY_PARAMS, name="quadrotor")
 
 
 def rig_search_dirs() -> tuple[Path, ...]:
@@ -185,15 +187,16 @@ class RigCameras:
             scene = cam.scene
             self.cameras.append((mount, cam))
 
-    def views(self, R_wb: np.ndarray, t_wb: np.ndarray, rng: np.random.Generator, extra_noise: float
-              ) -> list[CloudView]:
+    def render(self, R_wb: np.ndarray, t_wb: np.ndarray, rng: np.random.Generator, extra_noise: float
+               ) -> list[tuple[CameraMount, np.ndarray]]:
+        """Each camera's organized cloud in its optical frame at the vehicle pose (R_wb, t_wb)."""
         out = []
         for mount, cam in self.cameras:
             R_wo, t_wo = optical_pose(R_wb, t_wb, mount.R_base_optical, mount.t_base_optical)
             img = cam.render(R_wo, t_wo, rng if self.noise else None)
             if extra_noise > 0:
                 img = img + rng.normal(0.0, extra_noise, img.shape).astype(np.float32)
-            out.append(CloudView(img, mount.R_base_optical, mount.t_base_optical))
+            out.append((mount, img))
         return out
 
 
@@ -337,8 +340,9 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
     if p["takeoff_to_start"]:
         control["takeoff_altitude"] = max(float(world.start[2] - ground), 0.3)
     core = ControlCore(control)
-    estimator = AxisEstimator({k: p[k] for k in PERCEPTION_PARAMS.names})
-    simple = AxisEstimator({**{k: p[k] for k in PERCEPTION_PARAMS.names}, "algorithm": "simple"})
+    stack = SimulatedStack({k: p[k] for k in PERCEPTION_CORE_PARAMS.names},
+                           {"v": p["v_avg"], "delta": 1.0 / p["camera_rate"], "d1": p["d1"], "d2": p["d2"],
+                            "r": p["r"], "beta0": p["beta0"]}, rig.cameras, p["perception_latency"])
     yaw0 = math.atan2(world.heading[1], world.heading[0])
     qparams = QuadrotorParams.from_params({"hover_thrust": p["vehicle_hover_thrust"], "drag": p["vehicle_drag"],
                                            "attitude_time_constant": p["attitude_time_constant"],
@@ -350,11 +354,9 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
     dt = 1.0 / p["rate"]
     frame_every = max(1, int(round(p["rate"] / p["camera_rate"])))
     log_every = max(1, int(round(p["rate"] / p["log_rate"])))
-    pending: list[tuple[float, float, Any, np.ndarray, np.ndarray]] = []  # (deliver_t, stamp, result, R_wb, t_wb)
     log = QuadrotorFlightLog(world_points=world.points, world_axis=world.axis)
-    stats = {"frames": 0, "valid": 0, "adjusted": 0, "latency": [], "terminations": 0, "simple_after_hold": False}
     perceived, g1_map, g2_map = math.nan, None, None
-    use_simple = False
+    switched_to_simple = False
     last_state: MissionState | None = None
     n_steps = int(math.floor(duration / dt + 1e-9))
     below: float | None = floor
@@ -364,37 +366,24 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
         t = k * dt
         s = model.state
         R_wb = quat_to_matrix(s.attitude_xyzw)
-        # sensing: a camera frame -> perception (result delivered after the latency)
-        if k % frame_every == 0:
-            views = cams.views(R_wb, s.position, rng, noise)
-            core.on_cloud(t)
-            v_body = R_wb.T @ s.velocity
-            est = simple if use_simple else estimator
-            result = est.estimate_views(views, v_body)
-            stats["frames"] += 1
-            stats["latency"].append(result.latency_s)
-            stats["valid"] += int(result.valid)
-            stats["adjusted"] += int(result.mode == "adjusted")
-            perceived, away_b = nearest_wall(views)
-            core.set_away_direction(None if away_b is None else R_wb @ away_b)
-            pending.append((t + p["perception_latency"], t, result, R_wb.copy(), s.position.copy()))
-        while pending and pending[0][0] <= t + 1e-9:
-            _, stamp, result, R_f, c_f = pending.pop(0)
-            if result.terminated:
-                stats["terminations"] += 1
-            core.on_terminated(t, bool(result.terminated))
-            if result.valid:
-                g1_map, g2_map = R_f @ result.g1 + c_f, R_f @ result.g2 + c_f
-                core.on_goal(t, g1_map, g2_map - g1_map, stamp=stamp)
-                if p["trajectory"] == "velocity":
-                    try:
-                        V = navigation_law(c_f, g1_map, g2_map, p["v_avg"], p["r"], p["beta0"],
-                                          1.0 / p["camera_rate"]).V
-                        core.on_velocity_command(t, V, stamp=stamp)
-                    except ValueError:
-                        pass
-        # the vehicle as the controller sees it
+        # the vehicle as the flight controller reports it (/vehicle/pose)
         pos_seen = s.position + (rng.normal(0.0, p["pose_noise"], 3) if p["pose_noise"] > 0 else 0.0)
+        stack.on_pose(t, pos_seen, s.attitude_xyzw)
+        # sensing: a camera frame -> perception and navigation (delivered after the latency)
+        if k % frame_every == 0:
+            frames = cams.render(R_wb, s.position, rng, noise)
+            core.on_cloud(t)
+            stack.on_frame(t, frames, s.velocity, s.attitude_xyzw)
+            perceived, away_b = nearest_wall([CloudView(img, m.R_base_optical, m.t_base_optical) for m, img in frames])
+            core.set_away_direction(None if away_b is None else R_wb @ away_b)
+        for delivery in stack.due(t):
+            core.on_terminated(t, delivery.output.terminated)
+            cmd = delivery.command
+            if cmd is not None:
+                g1_map, g2_map = cmd.goal_position, cmd.g2
+                core.on_goal(t, g1_map, g2_map - g1_map, stamp=delivery.stamp)
+                if p["trajectory"] == "velocity":
+                    core.on_velocity_command(t, cmd.velocity, stamp=delivery.stamp)
         core.on_pose(t, pos_seen, s.attitude_xyzw)
         core.on_twist(t, s.velocity)
         core.on_vehicle_state(fcu.armed, fcu.offboard, True, model.landed)
@@ -403,8 +392,11 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
             fcu.handle(t, action, model.landed)
         if out.mission.state != last_state:
             log.phases.append((t, out.mission.state.value, out.mission.reason))
-            if out.mission.state == MissionState.HOLD and not use_simple and p["continue_algorithm"] == "simple":
-                use_simple = stats["simple_after_hold"] = True  # "continue with the simple algorithm"
+            stack.on_mission(out.mission.state.value)  # /control/mission_state: step 9's gating
+            if out.mission.state == MissionState.HOLD and not switched_to_simple \
+                    and p["continue_algorithm"] == "simple":
+                stack.use_simple()  # "continue with the simple algorithm"
+                switched_to_simple = True
             last_state = out.mission.state
         sp = out.setpoint
         if sp is not None:
@@ -437,14 +429,16 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
                 _record(log, t, model, out, sp, perceived, g1_map, g2_map, below, radius, core.hover.estimate)
             break
     log.wall_clock_s = time.perf_counter() - wall0
-    lat = np.asarray(stats["latency"]) * 1e3
+    st = stack.stats
+    lat = np.asarray(st.latency_s) * 1e3
     log.perception = {
         "algorithm": p["algorithm"], "rig": rig.name, "cameras": [m.model for m in rig.cameras],
-        "frames": stats["frames"], "valid_fraction": stats["valid"] / max(stats["frames"], 1),
-        "adjusted_fraction": stats["adjusted"] / max(stats["frames"], 1),
+        "frames": st.frames, "valid_fraction": st.valid / max(st.frames, 1),
+        "adjusted_fraction": st.adjusted / max(st.frames, 1),
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))} if lat.size
         else None,
-        "terminated_cycles": stats["terminations"], "switched_to_simple": stats["simple_after_hold"],
+        "terminated_cycles": st.terminations, "switched_to_simple": switched_to_simple,
+        "navigation": dict(stack.navigation.counts.__dict__),
     }
     log.fcu_log = fcu.log
     log.hover_status = core.hover.status()

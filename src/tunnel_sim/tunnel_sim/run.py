@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import angle_between, unit
+from tunnel_common.params import Param, ParamSet
 from tunnel_control.mission import NEAR_FLOOR
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import angle_between, unit
 from tunnel_navigation.law import MODE_COAST, MODE_M1, MODE_M2, MODE_M3
-from tunnel_navigation.params import Param, ParamSet
 from tunnel_sim import plots
 from tunnel_sim.kinematic_sim import KINEMATIC_PARAMS, FlightLog, fly_kinematic
 from tunnel_sim.outputs import TrajectoryWriter, write_json, write_trajectory

@@ -45,7 +45,7 @@ class SlabIndex:
                    d_sensing: float | None) -> np.ndarray:
         """Indices (into the original point array) of the points within ``margin`` of a section
         plane and within d_sensing + margin of c: the same set as
-        :func:`tunnel_navigation.sections.slab_candidates`."""
+        :func:`tunnel_perception.sections.slab_candidates`."""
         rel = self.centres - c
         s = rel @ F
         reach = margin + 0.5 * self.cell * float(np.abs(F).sum())  # the cube's extent along F

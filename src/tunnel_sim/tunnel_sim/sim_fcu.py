@@ -54,6 +54,9 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_multiply, quat_to_matrix
+from tunnel_common.params import Param, ParamSet, parse_assignments, require
 from tunnel_mavlink_bridge.frames import (
     attitude_enu_flu_to_ned_frd,
     enu_to_ned,
@@ -62,9 +65,6 @@ from tunnel_mavlink_bridge.frames import (
     xyzw_to_wxyz,
 )
 from tunnel_mavlink_bridge.wire import SigningGuard, configure_signing, load_signing_key, mavlink
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_multiply, quat_to_matrix
-from tunnel_navigation.params import Param, ParamSet, parse_assignments, require
 from tunnel_sim.sim_fcu_commander import EARTH_RADIUS_M as EARTH_R
 from tunnel_sim.sim_fcu_commander import CommanderConfig, OffboardSetpoint, make_commander
 from tunnel_sim.sim_fcu_dynamics import DYNAMICS, BodyState, make_dynamics

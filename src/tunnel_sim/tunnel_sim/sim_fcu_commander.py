@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 
+from tunnel_common.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
 from tunnel_mavlink_bridge import ardupilot, px4
 from tunnel_mavlink_bridge.px4 import OFFBOARD_MIN_RATE_HZ, OFFBOARD_MIN_STREAM_S
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix, yaw_from_quat
 from tunnel_sim.sim_fcu_control import G, PositionGains, position_setpoint, thrust_attitude
 
 SIMULATED_MODES = {

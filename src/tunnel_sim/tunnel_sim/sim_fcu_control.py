@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.geometry import matrix_to_quat
+from tunnel_common.geometry import matrix_to_quat
 
 G = 9.81
 

@@ -17,8 +17,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_from_yaw, quat_multiply, quat_to_matrix, yaw_from_quat
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_from_yaw, quat_multiply, quat_to_matrix, yaw_from_quat
 
 DYNAMICS = ("auto", "quadrotor", "point_mass")
 G = 9.81

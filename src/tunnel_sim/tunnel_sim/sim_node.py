@@ -43,8 +43,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64, String
 
-from tunnel_control.mission import NEAR_FLOOR
-from tunnel_navigation.geometry import (
+from tunnel_common.geometry import (
     matrix_to_quat,
     quat_from_yaw,
     quat_multiply,
@@ -52,7 +51,7 @@ from tunnel_navigation.geometry import (
     rpy_from_quat,
     yaw_from_quat,
 )
-from tunnel_navigation.node_support import (
+from tunnel_common.node_support import (
     COMMAND_QOS,
     LATCHED_QOS,
     SENSOR_QOS,
@@ -62,7 +61,8 @@ from tunnel_navigation.node_support import (
     run_node,
     stamp_to_seconds,
 )
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.params import Param, ParamSet
+from tunnel_control.mission import NEAR_FLOOR
 from tunnel_perception.pointcloud2 import encode
 from tunnel_perception.rig import CAMERAS_PARAM, camera_param_set, mounts_from_parameters
 from tunnel_sim import plots

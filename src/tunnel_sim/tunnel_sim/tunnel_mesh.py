@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from tunnel_navigation.geometry import unit
+from tunnel_common.geometry import unit
 
 Profile = Callable[[float], np.ndarray]  # arc length s -> (K, 2) polygon (u, w)
 

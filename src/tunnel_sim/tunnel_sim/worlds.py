@@ -1,8 +1,6 @@
-"""Simulation worlds: the paper's Table I scenarios (a)-(g) and tunnels read from files.
-
-A :class:`World` is the wall surface (triangle mesh when known, and a point sample of it at
-``density`` points per m^2), the tunnel axis for scoring progress, a start pose satisfying
-Assumption 3.1, and the scenario's Table I parameters as defaults.
+"""Simulation worlds by name: the paper's Table I scenarios (a)-(g), the lab tunnels and tunnels read
+from files (``.ply``, ``.pcd``, ``.npy`` with an optional sidecar). The :class:`~tunnel_sim.world.World`
+itself is defined in :mod:`tunnel_sim.world`.
 """
 
 from __future__ import annotations
@@ -13,47 +11,18 @@ import math
 import os
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import rotate_toward, unit
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import rotate_toward, unit
+from tunnel_common.params import Param, ParamSet
 from tunnel_sim import tunnel_mesh as tm
-
-DEFAULT_DENSITY = 150.0  # wall points per square metre (mean spacing ~8 cm)
-
-
-@dataclass
-class World:
-    name: str
-    description: str
-    points: np.ndarray  # (N, 3) wall points, world frame (map, ENU), metres
-    start: np.ndarray
-    heading: np.ndarray
-    params: dict[str, Any] = field(default_factory=dict)  # scenario defaults (Table I)
-    vertices: np.ndarray | None = None  # (V, 3) wall mesh, when the surface is known
-    triangles: np.ndarray | None = None  # (T, 3)
-    axis: np.ndarray | None = None  # (M, 3) tunnel axis polyline for scoring
-    closed: bool = False  # torus-like (closed axis)
-    noise: float = 0.0  # default Gaussian sensing noise sigma, metres
-    distance_k: int = 1  # wall distance = distance to the k-th nearest wall point (clouds)
-    source: str = "builtin"
-
-    @property
-    def has_mesh(self) -> bool:
-        return self.vertices is not None and self.triangles is not None
-
-    @cached_property
-    def axis_length(self) -> float:
-        if self.axis is None:
-            return math.nan
-        return float(tm.arc_lengths(self.axis, self.closed)[-1])
-
+from tunnel_sim.lab_worlds import LAB_TUNNELS, lab_world
+from tunnel_sim.world import DEFAULT_DENSITY, World
 
 # --- Table I ----------------------------------------------------------------------------
 
@@ -140,7 +109,6 @@ def builtin_world(name: str, density: float = DEFAULT_DENSITY, seed: int = 0) ->
     """One of the Table I scenarios, 'a' ... 'g', or a lab tunnel of Section 6 ('lab1' ... 'lab3')."""
     sc = SCENARIOS.get(name)
     if sc is None:
-        from tunnel_sim.lab_worlds import LAB_TUNNELS, lab_world
 
         if name in LAB_TUNNELS:
             return lab_world(name, density=density, seed=seed)
@@ -204,8 +172,6 @@ def load_world(spec: str, params: dict[str, Any] | None = None, start: Any = Non
 
 
 def _lab_names() -> tuple[str, ...]:
-    from tunnel_sim.lab_worlds import LAB_TUNNELS
-
     return tuple(LAB_TUNNELS)
 
 

@@ -16,9 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from tunnel_navigation.benchmarking import percentiles_ms
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.params import parse_assignments
+from tunnel_common.errors import InputError
+from tunnel_common.params import parse_assignments
 from tunnel_perception.pipeline import ALGORITHMS, PERCEPTION_PARAMS, AxisEstimator
 
 HELP = "estimate G1/G2 (Section 5.4) from one cloud in the body frame and print them"
@@ -95,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
         latencies.append(est.estimate(points, velocity).latency_s)
     out = result.to_json()
     if args.repeat:
-        p50, p99 = percentiles_ms(np.array(latencies))
+        p50, p99 = (float(np.percentile(latencies, q)) * 1e3 for q in (50, 99))
         out["latency_ms"] = {"p50": round(p50, 4), "p99": round(p99, 4), "runs": len(latencies)}
     if args.json:
         print(json.dumps(out))

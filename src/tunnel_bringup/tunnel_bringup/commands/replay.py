@@ -7,8 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.params import parse_assignments
+from tunnel_common.errors import InputError
+from tunnel_common.params import parse_assignments
 
 HELP = "run perception and navigation offline on a ROS 2 bag (mcap/sqlite3) into a new bag, or --play it"
 

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from tunnel_navigation.params import parse_assignments
+from tunnel_common.params import parse_assignments
 from tunnel_sim.run import FLIGHT_MODELS, SimRequest, run_sim, sim_param_set
 from tunnel_sim.worlds import SCENARIOS
 
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{prm.name:20s} default {prm.default!s:10.10s} {bounds:22s} {prm.description}{unit}")
         return 0
     if not args.world:
-        from tunnel_navigation.errors import InputError
+        from tunnel_common.errors import InputError
 
         raise InputError("--world is required (a-g or a .ply/.pcd/.npy file)")
     from tunnel_bringup.cli import repo_root

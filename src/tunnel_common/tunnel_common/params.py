@@ -4,7 +4,7 @@ A :class:`ParamSet` lists :class:`Param` s (name, default, description, bounds) 
 relations between them (``d2 > d1``). ``validate`` coerces values (strings from the
 command line, ints for floats), fills defaults and raises :class:`ParameterError` with one
 clear line on the first problem. Nodes declare the same specs as ROS parameters with
-descriptors (see ``tunnel_navigation.node_support``).
+descriptors (see ``tunnel_common.node_support``).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tunnel_navigation.errors import ParameterError
+from tunnel_common.errors import ParameterError
 
 Relation = Callable[[Mapping[str, Any]], str | None]
 

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
+from tunnel_common.errors import InputError
 from tunnel_mavlink_bridge.wire import load_signing_key
-from tunnel_navigation.errors import InputError
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))

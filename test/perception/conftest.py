@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix, unit
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix, unit
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.rig import CameraMount, make_mount
 from tunnel_sim import tunnel_mesh as tm

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix, unit
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix, unit
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.pipeline import AxisEstimator
 from tunnel_perception.rig import load_rig

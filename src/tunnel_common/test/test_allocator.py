@@ -1,4 +1,4 @@
-"""tunnel_navigation.allocator: glibc's mallopt is applied, unless the user's environment says otherwise."""
+"""tunnel_common.allocator: glibc's mallopt is applied, unless the user's environment says otherwise."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-CALL = "from tunnel_navigation.allocator import keep_large_blocks_in_the_heap as k; print(k())"
+CALL = "from tunnel_common.allocator import keep_large_blocks_in_the_heap as k; print(k())"
 
 
 def _run(env_extra: dict[str, str]) -> str:

@@ -22,16 +22,16 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from tunnel_bench.results import BenchResult
 from tunnel_bringup.processes import Child, free_udp_port, node_command
-from tunnel_navigation.benchmarking import BenchResult
-from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, stamp_to_seconds
+from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS, stamp_to_seconds
 
 CLOUD_RATE = 30.0
 
 
 def _frames(n: int = 30):
     """n encoded 640 x 480 clouds of lab2 seen from the take-off height along its first metres."""
-    from tunnel_navigation.geometry import quat_from_yaw, quat_to_matrix
+    from tunnel_common.geometry import quat_from_yaw, quat_to_matrix
     from tunnel_perception.pointcloud2 import encode
     from tunnel_perception.rig import load_rig
     from tunnel_sim.depth_camera import D435, DepthCamera, optical_pose

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation import geometry as g
-from tunnel_navigation.errors import InputError
+from tunnel_common import geometry as g
+from tunnel_common.errors import InputError
 
 rng = np.random.default_rng(7)
 

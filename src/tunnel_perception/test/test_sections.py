@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tunnel_navigation.sections import extract_sections, heading_from_velocity, section_origins, slab_candidates
+from tunnel_perception.sections import extract_sections, heading_from_velocity, section_origins, slab_candidates
 
 
 def ring_cloud(radius=2.0, length=20.0, spacing=0.02, per_ring=120):

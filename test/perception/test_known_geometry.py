@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix
 from tunnel_perception.pipeline import MODE_DIRECT, AxisEstimator
 from tunnel_perception.robust import ADJUSTED, INVALID
 from tunnel_sim.depth_camera import L515

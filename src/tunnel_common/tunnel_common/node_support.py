@@ -23,11 +23,11 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from tunnel_navigation.allocator import keep_large_blocks_in_the_heap
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.params import ParamSet
+from tunnel_common.allocator import keep_large_blocks_in_the_heap
+from tunnel_common.errors import InputError
+from tunnel_common.params import ParamSet
 
-#: Sensor streams: best effort, keep the newest few (DESIGN.md: depth 1-5, never a backlog).
+#: Sensor streams: best effort, keep the newest few (depth 1-5, never a backlog).
 SENSOR_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=2, reliability=ReliabilityPolicy.BEST_EFFORT,
     durability=DurabilityPolicy.VOLATILE,
@@ -135,7 +135,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None, *, mult
     """Init rclpy, build the node, spin until Ctrl-C / SIGTERM / shutdown, clean up.
 
     A bad parameter (InputError) prints ``<program>: <message>`` on stderr and returns 2."""
-    keep_large_blocks_in_the_heap()  # clouds: see tunnel_navigation.allocator
+    keep_large_blocks_in_the_heap()  # clouds: see tunnel_common.allocator
     rclpy.init(args=args)
     node = None
     code = 0

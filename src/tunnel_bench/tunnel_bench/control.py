@@ -10,12 +10,12 @@ import time
 
 import numpy as np
 
+from tunnel_bench.results import BenchResult, percentiles_ms, time_calls
 from tunnel_control.control_core import ControlCore
 from tunnel_control.mission import MissionState
 from tunnel_control.quadrotor_model import QuadrotorModel, QuadrotorParams, QuadrotorState
 from tunnel_control.reference import ReferenceGenerator
 from tunnel_control.smc import Reference, SlidingModeController
-from tunnel_navigation.benchmarking import BenchResult, percentiles_ms, time_calls
 
 
 def bench_step_cost() -> list[BenchResult]:
@@ -136,8 +136,8 @@ def bench_loop_jitter(seconds: float = 4.0) -> list[BenchResult]:
         from geometry_msgs.msg import PoseStamped, TwistStamped
         from rclpy.executors import SingleThreadedExecutor
 
+        from tunnel_common.node_support import COMMAND_QOS, seconds_to_stamp
         from tunnel_control.control_node import ControlNode
-        from tunnel_navigation.node_support import COMMAND_QOS, seconds_to_stamp
     except ImportError as exc:
         return [BenchResult("control", "100 Hz loop period", math.nan, "ms", "", f"rclpy unavailable: {exc}")]
     rclpy.init()

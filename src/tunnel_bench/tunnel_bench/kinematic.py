@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tunnel_navigation.benchmarking import BenchResult
+from tunnel_bench.results import BenchResult
 from tunnel_sim.kinematic_sim import fly_kinematic
 from tunnel_sim.run import sim_param_set
 from tunnel_sim.scoring import WallSurface

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 ArrayLike = np.ndarray | list[float] | tuple[float, ...]
 

@@ -70,7 +70,7 @@ def test_autopilot_parameter_and_defaults():
     assert cfg.autopilot == "auto" and cfg.ekf_origin == "auto"
     assert cfg.origin == pytest.approx((-35.363261, 149.165230, 584.0))
     assert BridgeConfig.from_params({"autopilot": "ardupilot"}).autopilot == "ardupilot"
-    from tunnel_navigation.errors import InputError
+    from tunnel_common.errors import InputError
     with pytest.raises(InputError):
         BridgeConfig.from_params({"autopilot": "betaflight"})
 

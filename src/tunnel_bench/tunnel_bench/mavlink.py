@@ -25,8 +25,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from tunnel_bench.results import BenchResult
 from tunnel_mavlink_bridge.wire import mavlink
-from tunnel_navigation.benchmarking import BenchResult
 
 RATE_HZ = 100.0
 COUNT = 1000
@@ -95,7 +95,7 @@ def bench_setpoint_stream() -> list[BenchResult]:
     import rclpy
     from geometry_msgs.msg import PoseStamped
 
-    from tunnel_navigation.node_support import COMMAND_QOS
+    from tunnel_common.node_support import COMMAND_QOS
 
     peer = _Peer().start()
     cmd = [sys.executable, "-m", "tunnel_mavlink_bridge.node", "--ros-args", "-p",

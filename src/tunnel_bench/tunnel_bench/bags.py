@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tunnel_navigation.benchmarking import BenchResult
+from tunnel_bench.results import BenchResult
 
 BAG_S = 5.0  # seconds of the 30 Hz 640 x 480 bench bag (about 560 MB)
 RECORD_S = 5.0
@@ -68,7 +68,7 @@ def bench_recorder() -> list[BenchResult]:
     from sensor_msgs.msg import PointCloud2
 
     from tunnel_bringup.bag_io import SegmentedBagWriter, topic_spec
-    from tunnel_navigation.node_support import SENSOR_QOS, seconds_to_stamp
+    from tunnel_common.node_support import SENSOR_QOS, seconds_to_stamp
     from tunnel_perception.pointcloud2 import encode
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -1,7 +1,7 @@
 """``tunnelnav bench``: performance figures of every package, printed and never asserted.
 
 Each module of BENCH_MODULES has ``BENCHES = {name: function}``; a function returns a list of
-:class:`tunnel_navigation.benchmarking.BenchResult`.
+:class:`tunnel_bench.results.BenchResult`.
 """
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ import json
 import sys
 import time
 
-from tunnel_navigation.benchmarking import BenchResult
+from tunnel_bench.results import BenchResult
 
 HELP = "print performance figures (never asserted): step costs, latencies, rates"
 
-#: Modules whose ``BENCHES`` are collected, in print order (a missing one is skipped).
-BENCH_MODULES = ("tunnel_navigation.bench", "tunnel_sim.bench", "tunnel_perception.bench", "tunnel_control.bench",
-                 "tunnel_mavlink_bridge.bench", "tunnel_bringup.bench", "tunnel_bringup.bench_graph")
+#: Modules whose ``BENCHES`` are collected, in print order.
+BENCH_MODULES = ("tunnel_bench.kinematic", "tunnel_bench.perception", "tunnel_bench.control", "tunnel_bench.mavlink",
+                 "tunnel_bench.bags", "tunnel_bench.graph")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,13 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def collect() -> dict[str, object]:
     benches: dict[str, object] = {}
     for name in BENCH_MODULES:
-        try:
-            mod = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name in (name, name.rsplit(".", 1)[0]):
-                continue
-            raise
-        benches.update(mod.BENCHES)
+        benches.update(importlib.import_module(name).BENCHES)
     return benches
 
 

@@ -34,7 +34,7 @@ def test_node_flies_the_sim_fcu_through_a_ros_graph(repo, make_fcu, lossy_relay,
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
-    from tunnel_navigation.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
+    from tunnel_common.node_support import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 
     fcu = make_fcu()
     relay = lossy_relay(fcu.port, loss=0.0).__enter__()  # lossless; it can swallow COMMAND_LONGs

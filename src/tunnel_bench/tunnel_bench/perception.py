@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.benchmarking import BenchResult, percentiles_ms
+from tunnel_bench.results import BenchResult, percentiles_ms
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.pipeline import AxisEstimator
 from tunnel_perception.pointcloud2 import decode_view, encode
@@ -52,7 +52,7 @@ def _padded(points: np.ndarray, frame_id: str) -> Any:
 
 
 def _lab_frames(model_name: str, rng: np.random.Generator) -> list[Frame]:
-    from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix, unit
+    from tunnel_common.geometry import quat_from_rpy, quat_to_matrix, unit
     from tunnel_sim import tunnel_mesh as tm
     from tunnel_sim.depth_camera import CAMERA_MODELS, DepthCamera, optical_pose
     from tunnel_sim.scoring import WallSurface
@@ -81,7 +81,7 @@ def _lab_frames(model_name: str, rng: np.random.Generator) -> list[Frame]:
 def _mine_frames(model_name: str, rng: np.random.Generator, n: int = 6) -> list[Frame]:
     if not MINE_MAP.is_file():
         return []
-    from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix
+    from tunnel_common.geometry import quat_from_rpy, quat_to_matrix
     from tunnel_sim.depth_camera import CAMERA_MODELS, DepthCamera, optical_pose
     from tunnel_sim.worlds import load_world
 

@@ -1,0 +1,1 @@
+"""TunnelNav benchmarks (``tunnelnav bench``): figures printed and written to docs/benchmarks.md, never asserted."""

@@ -1,0 +1,289 @@
+"""The perception stage without ROS: camera clouds, pose and mission state in, G1/G2 estimates out.
+
+One :class:`PerceptionCore` is what perception_node, ``tunnelnav replay`` and the closed-loop
+simulator run; they only feed it and publish what it returns. Time is the caller's: the node's
+clock, the bag's, the simulation's (``now``, seconds); stamps are integer nanoseconds.
+
+- **Camera slots.** The newest cloud of each camera is kept (no queue, no backlog). A cloud whose
+  ``frame_id`` is the camera's frame is transformed with the camera's mount; one in the body frame
+  (``base_frame``) is used as it is (no rotation: it is already in base_link); any other frame is
+  refused with a message that names the parameters to set (:class:`FrameError`).
+- **Rate budget.** A token bucket refilled at ``rate_hz`` holds at most :data:`BURST` estimates:
+  a new cloud is processed on arrival when a token is there (no wait for a timer tick), else when
+  the next token comes (:meth:`PerceptionCore.poll` says when), unless a newer one took its place.
+  ``rate_hz`` is the most estimates per second on average; a camera at ``rate_hz`` whose clouds
+  arrive unevenly still has every cloud processed.
+- **Merge.** The clouds of all cameras whose stamps are within ``max_age`` of the newest are merged
+  (each in base_link with its mount) and the estimator runs on them.
+- **Heading F.** The vehicle velocity (``/vehicle/velocity``, in map) rotated into base_link with
+  the attitude of the newest pose; unknown (F = body x) when either is older than
+  ``velocity_timeout``.
+- **Step 9.** The counter runs only while the mission state is one of ``count_states`` (default
+  AUTONOMOUS and FAILSAFE_HOLD): on the ground, taking off or landing the sections ahead are not a
+  tunnel seen in flight. Without any mission state (replay, benches) it always runs. Termination is
+  reported once and stays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_to_matrix, unit
+from tunnel_common.params import Param, ParamSet
+from tunnel_perception.cloud_ops import CloudView
+from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
+from tunnel_perception.rig import CameraMount
+
+#: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
+#: around its period, and a cloud that comes early must not be skipped for it.
+BURST = 2.0
+
+CORE_PARAMS = ParamSet("perception core", (
+    Param("rate_hz", 10.0, "most estimates per second (paper: 2-10 Hz); a cloud is processed on arrival when "
+          "the last estimate is not too recent", "Hz", greater_than=0.0, at_most=100.0),
+    Param("max_age", 0.3, "clouds older than this relative to the newest one are not merged", "s",
+          greater_than=0.0),
+    Param("stale_after", 1.0, "no new cloud for this long makes the status WARN", "s", greater_than=0.0),
+    Param("velocity_timeout", 0.5, "vehicle velocity/pose older than this is unknown: F = body x", "s",
+          greater_than=0.0),
+    Param("base_frame", "base_link", "the body frame: of the estimates, and a cloud in it needs no transform"),
+    Param("count_states", ["AUTONOMOUS", "FAILSAFE_HOLD"],
+          "mission states (/control/mission_state) in which step 9's counter runs; elsewhere (on the ground, "
+          "taking off, landing) it is held at 0. Without a mission it always runs"),
+)).merged(PERCEPTION_PARAMS, name="perception")
+
+
+class FrameError(InputError):
+    """A cloud in a frame the camera cannot be placed from; the message names what to set."""
+
+
+@dataclass
+class _Slot:
+    mount: CameraMount
+    points: np.ndarray | None = None  # the newest cloud (a decoded view)
+    stamp_ns: int = 0
+    frame_id: str = ""
+    received: float = -np.inf  # caller's clock
+    processed: bool = True
+
+
+@dataclass(frozen=True)
+class PerceptionOutput:
+    """One estimate: the result (base_link), the stamp of the newest merged cloud, whether step 9's
+    counter ran, whether the counter is at k in this cycle (``terminated``: it falls again after a
+    valid estimate), and whether this cycle is the first ever to reach it (``terminated_now``:
+    perception_node's latched /perception/terminated)."""
+
+    result: AxisResult
+    stamp_ns: int
+    counting: bool
+    terminated: bool
+    terminated_now: bool
+
+
+@dataclass(frozen=True)
+class Poll:
+    """What :meth:`PerceptionCore.poll` did: an estimate (or None), and when to poll again
+    (seconds from now; None: only when a new cloud arrives)."""
+
+    output: PerceptionOutput | None = None
+    retry_in: float | None = None
+
+
+@dataclass
+class PerceptionCounts:
+    processed: int = 0
+    malformed: int = 0
+    wrong_frame: int = 0
+    not_merged: int = 0
+    invalid: int = 0
+    per_camera: dict[str, int] = field(default_factory=dict)
+
+
+def axis_direction(g1: np.ndarray, g2: np.ndarray) -> np.ndarray:
+    """The unit G1 -> G2 direction: what /perception/axis carries besides G1 (its x axis)."""
+    return unit(np.asarray(g2, dtype=float) - np.asarray(g1, dtype=float))
+
+
+def body_frame_view(points: np.ndarray) -> CloudView:
+    """A cloud already in base_link: no rotation, no translation."""
+    return CloudView(points, np.eye(3), np.zeros(3))
+
+
+class PerceptionCore:
+    """The perception stage (module docstring). ``warn(key, text)`` reports problems (the caller
+    throttles); ``params`` are validated against :data:`CORE_PARAMS`."""
+
+    def __init__(self, params: Mapping[str, Any], mounts: Sequence[CameraMount],
+                 warn: Callable[[str, str], None] | None = None):
+        self.p = CORE_PARAMS.validate(dict(params), allow_unknown=True)
+        if not mounts:
+            raise InputError("perception needs at least one camera")
+        self.mounts = tuple(mounts)
+        self.estimator = AxisEstimator({k: self.p[k] for k in PERCEPTION_PARAMS.names})
+        self.slots = {m.name: _Slot(m) for m in self.mounts}
+        self.counts = PerceptionCounts(per_camera={m.name: 0 for m in self.mounts})
+        self.last: AxisResult | None = None
+        self.terminated = False
+        self.mission: str | None = None
+        self._warn = warn or (lambda key, text: None)
+        self._velocity: tuple[float, np.ndarray] | None = None  # (now, v_map)
+        self._attitude: tuple[float, np.ndarray] | None = None  # (now, R_map_base)
+        self._tokens = BURST
+        self._refilled: float | None = None
+
+    # --- inputs -------------------------------------------------------------------------------
+
+    def on_cloud(self, camera: str, points: np.ndarray, stamp_ns: int, frame_id: str, now: float) -> None:
+        """The newest cloud of ``camera`` (a decoded (H, W, 3) or (N, 3) view in ``frame_id``)."""
+        slot = self.slots[camera]
+        slot.points, slot.stamp_ns, slot.frame_id = points, int(stamp_ns), frame_id
+        slot.received, slot.processed = now, False
+        self.counts.per_camera[camera] += 1
+
+    def set_mount(self, mount: CameraMount) -> None:
+        """Replace a camera's mount (by name): a camera placed once its clouds' frame is known."""
+        self.slots[mount.name].mount = mount
+        self.mounts = tuple(mount if m.name == mount.name else m for m in self.mounts)
+
+    def on_malformed(self, camera: str, reason: str) -> None:
+        """A message on a camera topic that is not a usable cloud: counted, reported, dropped (the
+        camera's last good cloud stays)."""
+        self.counts.malformed += 1
+        self._warn("malformed", f"camera {camera}: dropping a malformed PointCloud2: {reason}")
+
+    def on_velocity(self, v_map: Sequence[float], now: float) -> None:
+        self._velocity = (now, np.asarray(v_map, dtype=float).reshape(3))
+
+    def on_attitude(self, quat_xyzw: Sequence[float], now: float) -> None:
+        """The vehicle attitude (base_link in map); a zero quaternion is refused with a warning."""
+        try:
+            self._attitude = (now, quat_to_matrix(quat_xyzw))
+        except ValueError:
+            self._warn("pose", "ignoring /vehicle/pose with a zero quaternion")
+
+    def on_mission(self, state: str) -> None:
+        self.mission = state
+
+    # --- derived state ------------------------------------------------------------------------
+
+    def velocity_base(self, now: float) -> np.ndarray | None:
+        """The vehicle velocity in base_link, or None when unknown or stale."""
+        if self._velocity is None or self._attitude is None:
+            return None
+        (tv, v_map), (ta, R_map_base) = self._velocity, self._attitude
+        timeout = self.p["velocity_timeout"]
+        if now - tv > timeout or now - ta > timeout:
+            return None
+        return R_map_base.T @ v_map
+
+    @property
+    def counting(self) -> bool:
+        return self.mission is None or self.mission in self.p["count_states"]
+
+    def view_of(self, mount: CameraMount, points: np.ndarray, frame_id: str) -> CloudView:
+        """The cloud placed in base_link by its ``frame_id``: the camera's own frame with its mount,
+        the body frame as it is; FrameError otherwise."""
+        if frame_id == mount.frame:
+            return CloudView(points, mount.R_base_optical, mount.t_base_optical)
+        base = self.p["base_frame"]
+        if frame_id == base:
+            return body_frame_view(points)
+        n = mount.name
+        raise FrameError(f"camera {n}: clouds in frame '{frame_id}' are neither in its frame '{mount.frame}' "
+                         f"({n}.frame) nor in the body frame '{base}': set {n}.frame to '{frame_id}' and its pose "
+                         f"in {base} with {n}.translation and {n}.rotation (or {n}.optical_rotation)")
+
+    # --- processing ---------------------------------------------------------------------------
+
+    def poll(self, now: float) -> Poll:
+        """An estimate now if a cloud waits and the rate budget has a token; else when to poll again."""
+        if all(s.processed for s in self.slots.values()):
+            return Poll()
+        rate = self.p["rate_hz"]
+        if self._refilled is not None:
+            self._tokens = min(BURST, self._tokens + max(0.0, now - self._refilled) * rate)
+        self._refilled = now
+        if self._tokens >= 1.0 - 1e-9:  # (a timer may fire a hair early)
+            self._tokens = max(0.0, self._tokens - 1.0)
+            return Poll(output=self.process(now))
+        return Poll(retry_in=(1.0 - self._tokens) / rate)
+
+    def _views(self) -> tuple[list[CloudView], int]:
+        """The newest clouds within max_age of the newest one, placed in base_link, and the newest
+        stamp among them."""
+        fresh = [s for s in self.slots.values() if s.points is not None]
+        if not fresh:
+            return [], 0
+        newest = max(s.stamp_ns for s in fresh)
+        views, stamp = [], 0
+        for slot in fresh:
+            if (newest - slot.stamp_ns) * 1e-9 > self.p["max_age"]:
+                if not slot.processed:
+                    self.counts.not_merged += 1
+                continue
+            try:
+                view = self.view_of(slot.mount, slot.points, slot.frame_id)
+            except FrameError as exc:
+                if not slot.processed:
+                    self.counts.wrong_frame += 1
+                    self._warn("frame", str(exc))
+                slot.points = None  # never merged again
+                continue
+            views.append(view)
+            stamp = max(stamp, slot.stamp_ns)
+        return views, stamp
+
+    def process(self, now: float) -> PerceptionOutput | None:
+        """One estimate on the newest clouds, if any camera has a new one (no rate budget: see poll)."""
+        if all(s.processed for s in self.slots.values()):
+            return None
+        views, stamp = self._views()
+        for s in self.slots.values():
+            s.processed = True
+        if not views:
+            return None
+        counting = self.counting
+        result = self.estimator.estimate_views(views, self.velocity_base(now))
+        if not counting:  # step 9 counts only in flight along the tunnel (count_states)
+            self.estimator.reset()
+        self.counts.processed += 1
+        self.counts.invalid += int(not result.valid)
+        self.last = result
+        terminated = counting and result.terminated
+        terminated_now = terminated and not self.terminated
+        self.terminated = self.terminated or terminated_now
+        return PerceptionOutput(result, stamp, counting, terminated, terminated_now)
+
+    # --- status -------------------------------------------------------------------------------
+
+    def newest_cloud_at(self) -> float:
+        return max((s.received for s in self.slots.values()), default=-np.inf)
+
+    def status(self, now: float) -> tuple[str, str, dict[str, Any]]:
+        """(level, message, values) for the status topic."""
+        r, c = self.last, self.counts
+        values: dict[str, Any] = {
+            "algorithm": self.p["algorithm"],
+            "valid_count": r.n_valid if r else 0,
+            "counter": r.counter if r else 0,
+            "mode": r.mode if r else "waiting",
+            "terminated": self.terminated,
+            "points": r.n_points if r else 0,
+            "dropped": c.malformed + c.wrong_frame,
+            "processed": c.processed, "malformed": c.malformed, "wrong_frame": c.wrong_frame,
+            "not_merged": c.not_merged, "invalid": c.invalid,
+            "velocity_known": self.velocity_base(now) is not None,
+        }
+        if self.terminated:
+            return "WARN", "terminated (step 9)", values
+        if now - self.newest_cloud_at() > self.p["stale_after"]:
+            return "WARN", f"no cloud for more than {self.p['stale_after']:g} s", values
+        if r is not None and not r.valid:
+            return "WARN", f"no valid G1/G2 (counter {r.counter}/{self.p['k']})", values
+        return "OK", "tracking" if r else "waiting for clouds", values
