@@ -21,7 +21,7 @@ from tunnel_sim import plots
 from tunnel_sim.kinematic_sim import KINEMATIC_PARAMS, FlightLog, fly_kinematic
 from tunnel_sim.outputs import TrajectoryWriter, write_json, write_trajectory
 from tunnel_sim.quadrotor_sim import QUADROTOR_SIM_PARAMS, fly_quadrotor
-from tunnel_sim.scoring import AxisTrack, WallSurface, line_progress, nan_min, path_length
+from tunnel_sim.scoring import AxisTrack, WallSurface, first_inside, line_progress, nan_min, path_length, route_scores
 from tunnel_sim.worlds import FILE_WORLD_PARAMS, SCENARIOS, World, load_world, save_world_ply
 
 SIM_PARAMS = ParamSet(
@@ -132,7 +132,9 @@ def _default_duration(world: World) -> float:
 def score_flight(world: World, flight: FlightLog, params: dict[str, Any], surface: WallSurface, model: str,
                  noise: float, duration: float) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Summary of a flight against the true wall: collision (closer than the vehicle radius or a
-    path segment through the mesh), min distance, progress along the axis, mode shares."""
+    path segment through the mesh), min distance, progress along the axis, mode shares; for a
+    world with routes, the offset from and fraction of each route, and when the flight entered
+    each open space (None: never)."""
     a = flight.arrays()
     true_d = surface.distance(a.get("clearance_pos", a["pos"]))  # a model may judge clearance elsewhere
     collided_at = None
@@ -209,6 +211,12 @@ def score_flight(world: World, flight: FlightLog, params: dict[str, Any], surfac
         "heading": unit(world.heading).tolist(),
         "params": params,
     }
+    if world.routes:
+        summary["routes"] = route_scores(world, pos, surface)
+    if world.open_spaces:
+        entered = {name: first_inside(pos, box) for name, box in world.open_spaces.items()}
+        summary["entered_open_space_t_s"] = {name: None if i is None else float(a["t"][i])
+                                             for name, i in entered.items()}
     a["true_distance"] = true_d
     return summary, a
 

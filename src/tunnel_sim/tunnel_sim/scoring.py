@@ -1,5 +1,6 @@
 """Ground truth for scoring a flight: distance to the true wall, wall crossings, progress
-along the tunnel axis."""
+along the tunnel axis, and against a route of a world (``World.routes``: offset from its axis,
+fraction of it flown) and its open spaces (entering a chamber)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tunnel_sim.tunnel_mesh import arc_lengths
-from tunnel_sim.worlds import World
+from tunnel_sim.worlds import Box, World
 
 
 class WallSurface:
@@ -146,6 +147,56 @@ class AxisTrack:
             ds[ds < -self.length / 2] += self.length
             s = s[0] + np.concatenate([[0.0], np.cumsum(ds)])
         return s - s[0]
+
+
+def axis_offset_rms(path: np.ndarray, axis: np.ndarray) -> float:
+    """Root mean square distance of the path's points from a route's axis polyline, metres."""
+    pts = np.atleast_2d(np.asarray(path, dtype=float))
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.shape[0] == 0:
+        return math.nan
+    _, r = AxisTrack(axis).project(pts)
+    return float(np.sqrt(np.mean(r * r)))
+
+
+def axis_fraction(path: np.ndarray, axis: np.ndarray, max_offset: float = math.inf) -> float:
+    """Fraction of a route's axis flown: the farthest arc length along it that the path reached
+    (points farther than ``max_offset`` from the axis do not count, e.g. a flight that took the
+    other branch), less the path start's, over the route's length from the path start (routes
+    begin at the world start, so normally over the route's length). In [0, 1]."""
+    pts = np.atleast_2d(np.asarray(path, dtype=float))
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if pts.shape[0] == 0:
+        return 0.0
+    track = AxisTrack(axis)
+    s, r = track.project(pts)
+    near = r <= max_offset
+    remaining = track.length - s[0]
+    if not np.any(near) or remaining <= 1e-9:
+        return 0.0
+    return float(np.clip((s[near].max() - s[0]) / remaining, 0.0, 1.0))
+
+
+def route_scores(world: World, path: np.ndarray, surface: WallSurface) -> dict[str, dict[str, float]]:
+    """Per route of the world: its length, the path's RMS offset from its axis and the fraction
+    of it flown, counting only path points nearer to that axis than its wall is (the median wall
+    distance of the axis points), so a flight down another branch earns no progress on this one."""
+    out = {}
+    for name, axis in world.routes.items():
+        gate = float(np.median(surface.distance(axis)))
+        out[name] = {"length_m": float(AxisTrack(axis).length), "axis_offset_rms_m": axis_offset_rms(path, axis),
+                     "axis_fraction": axis_fraction(path, axis, max_offset=gate)}
+    return out
+
+
+def first_inside(path: np.ndarray, region: Box) -> int | None:
+    """Index of the first path point inside the region (e.g. ``World.open_spaces['chamber']``), or None."""
+    pts = np.atleast_2d(np.asarray(path, dtype=float))
+    ok = np.all(np.isfinite(pts), axis=1)
+    inside = np.zeros(pts.shape[0], dtype=bool)
+    inside[ok] = region.contains(pts[ok])
+    hit = np.flatnonzero(inside)
+    return int(hit[0]) if hit.size else None
 
 
 def line_progress(path: np.ndarray, direction: np.ndarray) -> np.ndarray:

@@ -156,7 +156,7 @@ def sweep(axis: np.ndarray, profile: Profile | np.ndarray, closed: bool = False,
     seg = np.roll(axis, -1, axis=0) - axis if closed else np.diff(axis, axis=0)
     tangents = seg / np.linalg.norm(seg, axis=1, keepdims=True)
     n_seg = tangents.shape[0]
-    ups = _segment_ups(tangents, up)
+    ups = segment_ups(tangents, up)
     lefts = np.cross(ups, tangents)
     s_vertex = arc_lengths(axis, closed)[:m]
     fixed = None if callable(profile) else np.asarray(profile, dtype=float)
@@ -185,7 +185,8 @@ def sweep(axis: np.ndarray, profile: Profile | np.ndarray, closed: bool = False,
     return vertices, np.concatenate(tris).astype(np.int32)
 
 
-def _segment_ups(tangents: np.ndarray, mode: str) -> np.ndarray:
+def segment_ups(tangents: np.ndarray, mode: str) -> np.ndarray:
+    """The section frame's up vector of each segment (unit tangents (n, 3)), ``mode`` as in :func:`sweep`."""
     z = np.array([0.0, 0.0, 1.0])
     if mode == "gravity":
         ups = z[None, :] - (tangents @ z)[:, None] * tangents

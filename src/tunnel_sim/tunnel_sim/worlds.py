@@ -1,8 +1,12 @@
-"""Simulation worlds: the paper's Table I scenarios (a)-(g) and tunnels read from files.
+"""Simulation worlds: the paper's Table I scenarios (a)-(g), the lab tunnels, the procedural
+worlds (junctions, clutter, chambers: :mod:`tunnel_sim.procedural`) and tunnels read from files.
 
 A :class:`World` is the wall surface (triangle mesh when known, and a point sample of it at
 ``density`` points per m^2), the tunnel axis for scoring progress, a start pose satisfying
-Assumption 3.1, and the scenario's Table I parameters as defaults.
+Assumption 3.1, and the scenario's Table I parameters as defaults. Procedural worlds also name
+their ``routes`` (route name -> axis polyline from the start; ``axis`` is the default route),
+their ``junctions``, ``open_spaces`` (chambers larger than the tunnel), ``clutter`` (ducts,
+machines, blocks) and the sampled ``geometry`` (for a results table).
 """
 
 from __future__ import annotations
@@ -28,6 +32,48 @@ from tunnel_sim import tunnel_mesh as tm
 DEFAULT_DENSITY = 150.0  # wall points per square metre (mean spacing ~8 cm)
 
 
+@dataclass(frozen=True)
+class Box:
+    """An oriented box: ``centre``, full edge lengths ``size`` (along, across, up) and ``yaw``
+    (rad, the 'along' edge's heading in the xy plane)."""
+
+    centre: np.ndarray
+    size: np.ndarray
+    yaw: float = 0.0
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Rows: the box's along, across and up axes in the world frame."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point (N, 3) lies inside the box."""
+        local = (np.atleast_2d(points) - self.centre) @ self.rotation.T
+        return np.all(np.abs(local) <= np.asarray(self.size) / 2, axis=1)
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """A solid cylinder of ``radius`` around the segment ``p0`` -> ``p1`` (flat ends)."""
+
+    p0: np.ndarray
+    p1: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class Junction:
+    """Where branches leave the main drift: ``s`` is the arc length along the default route
+    (``World.axis``, from the start), ``position`` the point on it, ``branches`` route name ->
+    unit (horizontal) direction in which that branch leaves, ``kind`` 'T', 'X' or 'Y'."""
+
+    s: float
+    position: np.ndarray
+    branches: dict[str, np.ndarray]
+    kind: str
+
+
 @dataclass
 class World:
     name: str
@@ -43,6 +89,11 @@ class World:
     noise: float = 0.0  # default Gaussian sensing noise sigma, metres
     distance_k: int = 1  # wall distance = distance to the k-th nearest wall point (clouds)
     source: str = "builtin"
+    routes: dict[str, np.ndarray] = field(default_factory=dict)  # route name -> axis polyline from the start
+    junctions: tuple[Junction, ...] = ()
+    open_spaces: dict[str, Box] = field(default_factory=dict)  # e.g. "chamber": larger than the tunnel
+    clutter: dict[str, Box | Cylinder] = field(default_factory=dict)  # e.g. "duct", "machine", "block"
+    geometry: dict[str, Any] = field(default_factory=dict)  # sampled parameters of a procedural world
 
     @property
     def has_mesh(self) -> bool:
@@ -137,14 +188,19 @@ SCENARIOS: dict[str, Scenario] = {
 
 
 def builtin_world(name: str, density: float = DEFAULT_DENSITY, seed: int = 0) -> World:
-    """One of the Table I scenarios, 'a' ... 'g', or a lab tunnel of Section 6 ('lab1' ... 'lab3')."""
+    """One of the Table I scenarios, 'a' ... 'g', a lab tunnel of Section 6 ('lab1' ... 'lab3') or
+    a named procedural world (``tunnel_sim.procedural.NAMED_WORLDS``: t_junction, duct, chamber, ...)."""
     sc = SCENARIOS.get(name)
     if sc is None:
         from tunnel_sim.lab_worlds import LAB_TUNNELS, lab_world
+        from tunnel_sim.procedural import NAMED_WORLDS, named_world
 
         if name in LAB_TUNNELS:
             return lab_world(name, density=density, seed=seed)
-        raise InputError(f"unknown world '{name}': use a-g, lab1-lab3 or a .ply/.pcd/.npy file")
+        if name in NAMED_WORLDS:
+            return named_world(name, density=density)
+        raise InputError(f"unknown world '{name}': use a-g, lab1-lab3, {', '.join(NAMED_WORLDS)} "
+                         f"or a .ply/.pcd/.npy file")
     axis, profile, up, closed = sc.build()
     vertices, triangles = tm.sweep(axis, profile, closed=closed, up=up)
     points = tm.sample_surface(vertices, triangles, density, seed=seed)
