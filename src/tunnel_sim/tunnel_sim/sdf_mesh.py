@@ -266,10 +266,12 @@ def _section_distance(kind, u, w, hw, fb, height):
         return math.sqrt(u * u + w * w) - hw
     if kind == 1:
         return _box2(u, w - (height / 2 - fb), hw, height / 2)
+    # (box up to the roof circle's centre, union the whole circle), cut by the floor: no cut
+    # plane runs through the inside, where it would leave f ~ 0
     wall_top = height - fb - hw  # the roof circle's centre, above the axis
     lower = _box2(u, w - (wall_top - fb) / 2, hw, (wall_top + fb) / 2)
-    upper = max(math.sqrt(u * u + (w - wall_top) ** 2) - hw, wall_top - w)
-    return min(lower, upper)
+    roof = math.sqrt(u * u + (w - wall_top) ** 2) - hw
+    return max(min(lower, roof), -fb - w)
 
 
 @numba.njit(cache=True)
