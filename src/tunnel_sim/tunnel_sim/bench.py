@@ -28,4 +28,30 @@ def bench_kinematic() -> list[BenchResult]:
     return rows
 
 
-BENCHES = {"kinematic": bench_kinematic}
+def bench_procedural_worlds() -> list[BenchResult]:
+    """Build time (best of 2, compiled kernels loaded) and mesh size of the named procedural worlds
+    and of a 70 m mine drift (arched, 4.67 m x 4.2 m, a 45 deg bend, a climb, rough walls)."""
+    import time
+
+    from tunnel_sim.procedural import NAMED_WORLDS, generate, named_world
+
+    named_world("lab_duct", density=1.0)  # load the numba kernels
+    cases = {name: (lambda n=name: named_world(n)) for name in NAMED_WORLDS}
+    cases["70 m mine drift"] = lambda: generate("drift", 0, profile="arch", width=4.67, height_ratio=0.9,
+                                                length=15.0, bend_angle=45.0, bend_style="smooth", slope=5.0,
+                                                narrowing=1.0, roughness=0.02)
+    rows = []
+    for name, build in cases.items():
+        best, world = float("inf"), None
+        for _ in range(2):
+            t0 = time.perf_counter()
+            world = build()
+            best = min(best, time.perf_counter() - t0)
+        budget = " (budget <= 1.5 M)" if name.startswith("70 m") else ""
+        rows.append(BenchResult("procedural", f"world {name}: build (mesh + wall points)", best, "s",
+                                "a few seconds", f"{world.triangles.shape[0]} triangles{budget}, "
+                                f"{world.points.shape[0]} wall points, voxel {world.geometry['voxel_m'] * 100:.1f} cm"))
+    return rows
+
+
+BENCHES = {"kinematic": bench_kinematic, "procedural_worlds": bench_procedural_worlds}

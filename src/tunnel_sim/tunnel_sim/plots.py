@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -204,3 +205,83 @@ def plot_phase_path(path: Path, wall: np.ndarray, pos: np.ndarray, ref: np.ndarr
         ax.grid(alpha=0.2)
     axes[0].legend(loc="best", fontsize=7, markerscale=3)
     _save(fig, path)
+
+
+# --- worlds: plan views (docs/worlds.md) --------------------------------------------------------
+
+ROUTE_COLOURS = {"straight": "tab:blue", "main": "tab:blue", "left": "tab:green", "right": "tab:orange"}
+
+
+def plot_world_plan(path: Path, world, title: str | None = None, section_x: float | None = None) -> None:
+    """Top view of a world (its walls cut at the start's height, the clutter's footprints, the
+    open spaces, the routes from the start, the junctions, the start and its heading) and its
+    cross-section by the plane x = ``section_x`` (default: the first clutter item's or junction's
+    x, else an open space's centre, else the start's), seen along +x."""
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Polygon
+
+    from tunnel_sim.tunnel_mesh import horizontal_section, plane_section
+    from tunnel_sim.worlds import Box
+
+    fig = plt.figure(figsize=(8.0, 6.0))
+    grid = fig.add_gridspec(2, 2, height_ratios=(1.6, 1.0), width_ratios=(1.0, 1.3))
+    ax = fig.add_subplot(grid[0, :])
+    ax_sec = fig.add_subplot(grid[1, 0])
+    ax_leg = fig.add_subplot(grid[1, 1])
+    ax_leg.axis("off")
+    segs = horizontal_section(world.vertices, world.triangles, float(world.start[2]))
+    ax.add_collection(LineCollection(segs[:, :, :2], colors="k", linewidths=0.8,
+                                     label=f"wall at z = {world.start[2]:.2f} m (start height)"))
+    for name, item in world.clutter.items():
+        if isinstance(item, Box):
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * item.size[:2] / 2
+            xy = corners @ item.rotation[:2, :2] + item.centre[:2]
+            ax.add_patch(Polygon(xy, closed=True, fc="tab:red", alpha=0.5,
+                                 label=f"{name}: {' x '.join(f'{v:.2f}' for v in item.size)} m"))
+        else:
+            d = item.p1[:2] - item.p0[:2]
+            n = np.array([-d[1], d[0]]) / np.linalg.norm(d) * item.radius
+            xy = np.array([item.p0[:2] + n, item.p1[:2] + n, item.p1[:2] - n, item.p0[:2] - n])
+            ax.add_patch(Polygon(xy, closed=True, fc="tab:purple", alpha=0.4,
+                                 label=f"{name}: diameter {2 * item.radius:.2f} m, axis at z = {item.p0[2]:.2f} m"))
+    for name, box in world.open_spaces.items():
+        corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]]) * box.size[:2] / 2
+        xy = corners @ box.rotation[:2, :2] + box.centre[:2]
+        ax.plot(xy[:, 0], xy[:, 1], ls="--", c="tab:cyan", lw=1.2,
+                label=f"open space '{name}': {' x '.join(f'{v:.0f}' for v in box.size)} m")
+    for k, (name, route) in enumerate(world.routes.items()):
+        ax.plot(route[:, 0], route[:, 1], c=ROUTE_COLOURS.get(name, "tab:gray"), lw=1.4, ls="-" if k == 0 else "--",
+                label=f"route '{name}'")
+    for i, j in enumerate(world.junctions):
+        ax.plot(*j.position[:2], "D", c="tab:red", ms=6, label=None if i else f"{j.kind} junction")
+    ax.plot(*world.start[:2], "o", c="k", ms=5, label="start, heading")
+    ax.annotate("", xy=world.start[:2] + 3.0 * world.heading[:2], xytext=world.start[:2],
+                arrowprops=dict(arrowstyle="->", lw=1.2))
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(textwrap.fill(title or world.name, 100), fontsize=9)
+    ax.grid(alpha=0.3)
+    if section_x is None:
+        firsts = [float(c.centre[0]) if isinstance(c, Box) else float((c.p0[0] + c.p1[0]) / 2)
+                  for c in world.clutter.values()] + [float(j.position[0]) - 1.0 for j in world.junctions]
+        firsts = firsts or [float(b.centre[0]) for b in world.open_spaces.values()]
+        section_x = min(firsts) if firsts else float(world.start[0])
+    sec = plane_section(world.vertices, world.triangles, np.array([section_x, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    ax_sec.add_collection(LineCollection(sec[:, :, 1:], colors="k", linewidths=0.8))
+    on_route = world.axis[int(np.argmin(np.abs(world.axis[:, 0] - section_x)))] if world.axis is not None \
+        else world.start
+    ax_sec.plot(on_route[1], on_route[2], "o", c="tab:blue", ms=4)
+    ax_sec.autoscale_view()
+    ax_sec.invert_xaxis()  # seen along +x: left (+y) on the left
+    ax_sec.set_aspect("equal", adjustable="datalim")
+    ax_sec.set_xlabel("y (m)")
+    ax_sec.set_ylabel("z (m)")
+    ax_sec.set_title(f"cross-section at x = {section_x:.1f} m (dot: the route)", fontsize=9)
+    ax_sec.grid(alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    ax_leg.legend(handles, labels, loc="center", fontsize=8, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)

@@ -221,3 +221,29 @@ def sample_surface(vertices: np.ndarray, triangles: np.ndarray, density: float, 
     r2 = rng.random(n)
     w0, w1, w2 = 1 - r1, r1 * (1 - r2), r1 * r2
     return w0[:, None] * a[tri] + w1[:, None] * b[tri] + w2[:, None] * c[tri]
+
+
+def horizontal_section(vertices: np.ndarray, triangles: np.ndarray, z: float) -> np.ndarray:
+    """(n, 2, 3) segments where the plane at height z cuts the mesh (a plan view of the walls)."""
+    return plane_section(vertices, triangles, np.array([0.0, 0.0, z]), np.array([0.0, 0.0, 1.0]))
+
+
+def plane_section(vertices: np.ndarray, triangles: np.ndarray, point: np.ndarray, normal: np.ndarray
+                  ) -> np.ndarray:
+    """(n, 2, 3) segments where the plane through ``point`` with ``normal`` cuts the mesh."""
+    d = (vertices - point) @ unit(np.asarray(normal, dtype=float))
+    dt = d[triangles]
+    cut = (dt.min(axis=1) < 0) & (dt.max(axis=1) >= 0)
+    tri = triangles[cut]
+    dt = dt[cut]
+    points = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        da, db = dt[:, a], dt[:, b]
+        cross = (da < 0) != (db < 0)
+        f = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+        p = vertices[tri[:, a]] + f[:, None] * (vertices[tri[:, b]] - vertices[tri[:, a]])
+        points.append(np.where(cross[:, None], p, np.nan))
+    pts = np.stack(points, axis=1)  # (n, 3 edges, 3): two of the three edges cross
+    ok = np.isfinite(pts[..., 0])
+    order = np.argsort(~ok, axis=1, kind="stable")[:, :2]
+    return np.take_along_axis(pts, order[..., None], axis=1)
