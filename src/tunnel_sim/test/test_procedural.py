@@ -14,6 +14,7 @@ from tunnel_sim import tunnel_mesh as tm
 from tunnel_sim.depth_camera import D435, DepthCamera
 from tunnel_sim.procedural import FAMILIES, NAMED_WORLDS, Choice, generate, named_world, sample_geometry
 from tunnel_sim.scoring import AxisTrack, WallSurface, axis_fraction, axis_offset_rms, first_inside, route_scores
+from tunnel_sim.sdf_mesh import Section
 from tunnel_sim.worlds import Box, Cylinder, load_world
 
 DENSITY = 5.0  # wall points per m^2: the tests use the mesh
@@ -220,8 +221,14 @@ def test_the_duct_is_a_cylinder_of_its_radius_under_the_roof(name):
     s = _surface(w)
     axis = np.linspace(duct.p0, duct.p1, 50)[5:-5]
     np.testing.assert_allclose(s.distance(axis), duct.radius, atol=0.3 * w.geometry["voxel_m"])
-    up = _cast(s, axis[20] + np.array([0.0, 0.0, duct.radius + 0.02]), np.array([0.0, 0.0, 1.0]))[0]
-    assert up == pytest.approx(w.geometry["duct_gap"] * w.geometry["height_m"], abs=w.geometry["roughness_m"] + 0.05)
+    top = axis[20] + np.array([0.0, 0.0, duct.radius])
+    up = _cast(s, top, np.array([0.0, 0.0, 1.0]))[0]
+    g = w.geometry
+    section = Section(g["profile"], g["width_m"] / 2, g["height_m"], g["height_m"] / 2)
+    assert top[2] + up == pytest.approx(section.roof_above_floor(duct.p0[1]), abs=g["roughness_m"] + 0.3 * g["voxel_m"])
+    # the gap is measured where the roof is lowest over the duct
+    lowest = min(section.roof_above_floor(duct.p0[1] + e) for e in (-duct.radius, 0.0, duct.radius))
+    assert lowest - top[2] == pytest.approx(g["duct_gap"] * g["height_m"])
     assert 0.4 <= 2 * duct.radius <= 0.6 if name == "duct" else 2 * duct.radius < 0.3
 
 

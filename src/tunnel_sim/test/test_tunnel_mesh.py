@@ -58,3 +58,16 @@ def test_surface_sampling_is_uniform_and_deterministic():
     # equal counts in equal slabs: the density does not depend on the position along the pipe
     counts = np.histogram(p1[:, 0], bins=10, range=(0, 20))[0]
     assert counts.std() / counts.mean() < 0.03
+
+
+def test_plane_sections_cut_the_walls_where_they_are():
+    axis = tm.densify([(0, 0, 1.0), (10, 0, 1.0)], 0.5)
+    v, t = tm.sweep(axis, tm.circle(2.0, 64), up="gravity")
+    plan = tm.horizontal_section(v, t, 1.0)  # through the axis: the two side walls
+    assert plan.shape[1:] == (2, 3) and plan.shape[0] > 0
+    np.testing.assert_allclose(np.abs(plan[..., 1]), 2.0, atol=0.01)
+    np.testing.assert_allclose(plan[..., 2], 1.0)
+    ring = tm.plane_section(v, t, np.array([5.0, 0, 0]), np.array([1.0, 0, 0]))  # across: the circle
+    np.testing.assert_allclose(ring[..., 0], 5.0, atol=1e-9)
+    np.testing.assert_allclose(np.hypot(ring[..., 1], ring[..., 2] - 1.0), 2.0, atol=0.01)
+    assert tm.horizontal_section(v, t, 5.0).shape[0] == 0  # above the roof: nothing

@@ -94,8 +94,8 @@ _SECTION = {
     "height_ratio": Range(0.75, 1.3, "floor-to-roof height / w"),
 }
 _ROUGH = {
-    "roughness": Range(0.0, 0.03, "largest wall displacement / w (pipes: / radius)"),
-    "roughness_length": Range(0.25, 0.5, "correlation length of the roughness / w (pipes: / diameter)"),
+    "roughness": Range(0.0, 0.03, "largest wall displacement / w"),
+    "roughness_length": Range(0.25, 0.5, "correlation length of the roughness / w"),
 }
 _BEND = {
     "bend_angle": Range(0.0, 90.0, "horizontal bend after the lead-in, deg"),
@@ -113,8 +113,8 @@ FAMILIES: dict[str, dict[str, Range | Choice]] = {
         **_BEND,
         "slope": Range(-20.0, 20.0, "slope of the last part (climb > 0, descent < 0), deg"),
         "bend_radius": Range(1.5, 4.0, "centre-line radius of a smooth bend / radius"),
-        **_ROUGH,
         "roughness": Range(0.0, 0.05, "largest wall displacement / radius"),
+        "roughness_length": Range(0.25, 0.5, "correlation length of the roughness / diameter"),
     },
     "drift": {
         **_SECTION,
