@@ -4,6 +4,7 @@ see into, clutter where it is said to be, routes from the start, and the named w
 from __future__ import annotations
 
 import functools
+import json
 import math
 
 import numpy as np
@@ -72,6 +73,7 @@ def test_the_same_seed_gives_the_same_world_and_another_seed_another():
     b = generate("junction", 4, density=DENSITY, voxel=0.15)
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.triangles, b.triangles)
     assert np.array_equal(a.points, b.points) and a.geometry == b.geometry
+    assert json.loads(json.dumps(a.geometry)) == a.geometry  # a row of a results table
     assert all(np.array_equal(a.routes[k], b.routes[k]) for k in a.routes)
     c = generate("junction", 5, density=DENSITY, voxel=0.15)
     assert c.geometry != a.geometry
