@@ -1,5 +1,6 @@
-"""Simulation worlds by name: the paper's Table I scenarios (a)-(g), the lab tunnels and tunnels read
-from files (``.ply``, ``.pcd``, ``.npy`` with an optional sidecar). The :class:`~tunnel_sim.world.World`
+"""Simulation worlds by name: the paper's Table I scenarios (a)-(g), the lab tunnels, the procedural
+worlds (junctions, clutter, chambers: :mod:`tunnel_sim.procedural`) and tunnels read from files
+(``.ply``, ``.pcd``, ``.npy`` with an optional sidecar). The :class:`~tunnel_sim.world.World`
 itself is defined in :mod:`tunnel_sim.world`.
 """
 
@@ -22,6 +23,7 @@ from tunnel_common.geometry import rotate_toward, unit
 from tunnel_common.params import Param, ParamSet
 from tunnel_sim import tunnel_mesh as tm
 from tunnel_sim.lab_worlds import LAB_TUNNELS, lab_world
+from tunnel_sim.procedural import NAMED_WORLDS, named_world
 from tunnel_sim.world import DEFAULT_DENSITY, World
 
 # --- Table I ----------------------------------------------------------------------------
@@ -106,13 +108,16 @@ SCENARIOS: dict[str, Scenario] = {
 
 
 def builtin_world(name: str, density: float = DEFAULT_DENSITY, seed: int = 0) -> World:
-    """One of the Table I scenarios, 'a' ... 'g', or a lab tunnel of Section 6 ('lab1' ... 'lab3')."""
+    """One of the Table I scenarios, 'a' ... 'g', a lab tunnel of Section 6 ('lab1' ... 'lab3') or
+    a named procedural world (``tunnel_sim.procedural.NAMED_WORLDS``: t_junction, duct, chamber, ...)."""
     sc = SCENARIOS.get(name)
     if sc is None:
-
         if name in LAB_TUNNELS:
             return lab_world(name, density=density, seed=seed)
-        raise InputError(f"unknown world '{name}': use a-g, lab1-lab3 or a .ply/.pcd/.npy file")
+        if name in NAMED_WORLDS:
+            return named_world(name, density=density)
+        raise InputError(f"unknown world '{name}': use a-g, lab1-lab3, {', '.join(NAMED_WORLDS)} "
+                         f"or a .ply/.pcd/.npy file")
     axis, profile, up, closed = sc.build()
     vertices, triangles = tm.sweep(axis, profile, closed=closed, up=up)
     points = tm.sample_surface(vertices, triangles, density, seed=seed)
