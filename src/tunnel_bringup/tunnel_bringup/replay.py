@@ -404,7 +404,7 @@ class ReplayEngine:
             self.stats.corrupt += 1
             self.warn_once("badpose", "dropping a malformed /vehicle/pose (non-finite or not a unit quaternion)")
             return
-        self.perception.on_attitude((q.x, q.y, q.z, q.w), now)
+        self.perception.on_pose(_seconds(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w), now)
         self.stats.poses += 1
 
     # the cores' outputs ---------------------------------------------------------------------

@@ -27,7 +27,8 @@ straight on: law (6) on the centroids of the points within the gate while their 
 within ``junction_turn`` of the reference direction, else on the reference line itself. M3
 ends once the sections have been narrow for ``junction_exit`` metres; a junction longer than
 ``junction_max_length`` (open space, not a tunnel) terminates the run. With 0 the law is the
-paper's, and the vehicle may follow a branch.
+paper's, and the vehicle may follow a branch. The junction primitives are the real stack's
+(:mod:`tunnel_perception.junctions`).
 
 An estimate A that makes an angle of ``max_turn`` (default pi/2) or more with the recent axis
 direction (the direction averaged over ``junction_memory`` metres) violates Assumption 3.3 (A is
@@ -46,6 +47,7 @@ import numpy as np
 
 from tunnel_common.geometry import angle_between, distance_to_line, unit
 from tunnel_common.params import Param, ParamSet, require
+from tunnel_perception.junctions import gated_centroids, is_junction, line_plane_intersection
 from tunnel_perception.sections import Sections, extract_sections, heading_from_velocity
 
 MODE_M1 = "M1"
@@ -228,42 +230,6 @@ class AxisFollower:
         d = navigation_law(c, g1, g2, p["v"], p["r"], p["beta0"], p["delta"])
         self.V = d.V
         return FollowerStep(d.V, MODE_M3, F, g1, g2, d.h, 0, sec)
-
-
-def is_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float, fraction: float) -> bool:
-    """True when more than ``fraction`` of a section's points lie farther than ``gate`` from the
-    reference line (point, unit direction): a branch's walls seen far to the side."""
-    rel = sec.points - point
-    wide = np.einsum("ij,ij->i", rel, rel) - (rel @ direction) ** 2 > gate * gate
-    n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
-    return bool(np.any(n_wide > fraction * sec.counts))
-
-
-def gated_centroids(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
-                    min_points: int) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Centroids of the first and last sections using only the points within ``gate`` of the
-    reference line (None when either has fewer than ``min_points`` such points, or gate is 0)."""
-    if gate <= 0:
-        return None, None
-    rel = sec.points - point
-    keep = np.einsum("ij,ij->i", rel, rel) - (rel @ direction) ** 2 <= gate * gate
-    out = []
-    for i in (0, sec.counts.size - 1):
-        sel = keep & (sec.labels == i)
-        if np.count_nonzero(sel) < min_points:
-            return None, None
-        out.append(sec.points[sel].mean(axis=0))
-    return out[0], out[1]
-
-
-def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np.ndarray,
-                            normal: np.ndarray) -> np.ndarray:
-    """Where the line (point, direction) crosses the plane through origin with the given normal;
-    the line's point nearest the origin when they are parallel."""
-    denom = float(np.dot(direction, normal))
-    if abs(denom) < 1e-9:
-        return point + np.dot(origin - point, direction) * direction
-    return point + (float(np.dot(origin - point, normal)) / denom) * direction
 
 
 def heading_within_alpha(heading: np.ndarray, axis_tangent: np.ndarray, alpha: float) -> bool:

@@ -143,7 +143,7 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
     same G1/G2 as the estimator on the base_link points."""
     a = make_mount("left", translation=[0.1, 0.05, 0.0], rotation=[0.1, 0.3, 0.5])
     b = make_mount("right", translation=[0.1, -0.05, 0.02], optical_rotation=[0.2, -0.4, -0.3])
-    params = {"cameras": "[left, right]", "rate_hz": "10.0",
+    params = {"cameras": "[left, right]", "rate_hz": "10.0", "section_sizing": "fixed",  # the estimator's D_i
               "left.translation": "[0.1, 0.05, 0.0]", "left.rotation": "[0.1, 0.3, 0.5]",
               "right.translation": "[0.1, -0.05, 0.02]", "right.optical_rotation": "[0.2, -0.4, -0.3]"}
     h = graph(params, ["left", "right"])

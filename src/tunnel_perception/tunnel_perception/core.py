@@ -18,10 +18,17 @@ clock, the bag's, the simulation's (``now``, seconds); stamps are integer nanose
 - **Heading F.** The vehicle velocity (``/vehicle/velocity``, in map) rotated into base_link with
   the attitude of the newest pose; unknown (F = body x) when either is older than
   ``velocity_timeout``.
+- **Sections sized to the tunnel** (:mod:`tunnel_perception.sizing`): D_i and the range follow the
+  radius the sections measure (``section_sizing``: auto, or fixed as given).
+- **Junctions and open spaces** (:mod:`tunnel_perception.junctions`): with the vehicle pose at the
+  cloud's stamp (``/vehicle/pose``, a short history) the route policy keeps the axis line in map,
+  detects junctions, flies straight on (mode M3) or turns into the branch the route names, and
+  ends the mission in an open space. Without a pose at the stamp there is no junction handling
+  that cycle (the sections are taken as they are).
 - **Step 9.** The counter runs only while the mission state is one of ``count_states`` (default
   AUTONOMOUS and FAILSAFE_HOLD): on the ground, taking off or landing the sections ahead are not a
-  tunnel seen in flight. Without any mission state (replay, benches) it always runs. Termination is
-  reported once and stays.
+  tunnel seen in flight. Without any mission state (replay, benches) it always runs. Termination
+  (step 9, or an open space) is reported once and stays.
 """
 
 from __future__ import annotations
@@ -35,9 +42,13 @@ import numpy as np
 from tunnel_common.errors import InputError
 from tunnel_common.geometry import quat_to_matrix, unit
 from tunnel_common.params import Param, ParamSet
+from tunnel_common.poses import Pose, PoseHistory
 from tunnel_perception.cloud_ops import CloudView
+from tunnel_perception.junctions import JUNCTION_PARAMS, RoutePolicy, RouteState
 from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
 from tunnel_perception.rig import CameraMount
+from tunnel_perception.robust import step2_section_distances
+from tunnel_perception.sizing import SIZING_PARAMS, SectionSizer
 
 #: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
 #: around its period, and a cloud that comes early must not be skipped for it.
@@ -55,7 +66,11 @@ CORE_PARAMS = ParamSet("perception core", (
     Param("count_states", ["AUTONOMOUS", "FAILSAFE_HOLD"],
           "mission states (/control/mission_state) in which step 9's counter runs; elsewhere (on the ground, "
           "taking off, landing) it is held at 0. Without a mission it always runs"),
-)).merged(PERCEPTION_PARAMS, name="perception")
+    Param("pose_history", 2.0, "seconds of vehicle poses kept to place each cloud at its stamp", "s",
+          greater_than=0.0),
+    Param("pose_max_extrapolation", 0.15, "a cloud newer than the latest pose by more than this has no pose", "s",
+          at_least=0.0),
+)).merged(PERCEPTION_PARAMS, SIZING_PARAMS, JUNCTION_PARAMS, name="perception")
 
 
 class FrameError(InputError):
@@ -84,6 +99,8 @@ class PerceptionOutput:
     counting: bool
     terminated: bool
     terminated_now: bool
+    route: RouteState | None = None  # the junction policy's state (None: no pose at the stamp)
+    reason: str = ""  # why it terminated
 
 
 @dataclass(frozen=True)
@@ -126,6 +143,13 @@ class PerceptionCore:
             raise InputError("perception needs at least one camera")
         self.mounts = tuple(mounts)
         self.estimator = AxisEstimator({k: self.p[k] for k in PERCEPTION_PARAMS.names})
+        p = self.p
+        self.sizer = SectionSizer(p, step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"]),
+                                  p["max_range"])
+        self.route = RoutePolicy(p)
+        self.poses = PoseHistory(p["pose_history"], p["pose_max_extrapolation"])
+        self.travelled = 0.0  # metres between the poses of successive cycles
+        self._last_position: np.ndarray | None = None
         self.slots = {m.name: _Slot(m) for m in self.mounts}
         self.counts = PerceptionCounts(per_camera={m.name: 0 for m in self.mounts})
         self.last: AxisResult | None = None
@@ -167,8 +191,22 @@ class PerceptionCore:
         except ValueError:
             self._warn("pose", "ignoring /vehicle/pose with a zero quaternion")
 
+    def on_pose(self, stamp: float, position: Sequence[float], quat_xyzw: Sequence[float], now: float) -> None:
+        """/vehicle/pose (map, stamped): the attitude for the heading and the history that places
+        each cloud at its stamp. A non-finite pose or a non-unit quaternion is refused with a warning."""
+        pos, q = np.asarray(position, dtype=float), np.asarray(quat_xyzw, dtype=float)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(q)) and abs(float(np.linalg.norm(q)) - 1) < 1e-2):
+            self._warn("pose", "ignoring a /vehicle/pose that is not finite or not a unit quaternion")
+            return
+        self.on_attitude(q, now)
+        self.poses.add(Pose(float(stamp), pos, q))
+
     def on_mission(self, state: str) -> None:
         self.mission = state
+
+    def set_route(self, routes: Sequence[str]) -> None:
+        """The routes of the next junctions (straight, left, right); ValueError for another word."""
+        self.route.set_route(routes)
 
     # --- derived state ------------------------------------------------------------------------
 
@@ -249,16 +287,39 @@ class PerceptionCore:
         if not views:
             return None
         counting = self.counting
-        result = self.estimator.estimate_views(views, self.velocity_base(now))
+        pose = self.poses.at(stamp * 1e-9)
+        heading, select = None, None
+        if pose is not None and counting and self.sizer.settled:
+            R, t = quat_to_matrix(pose.orientation), pose.position
+            if self._last_position is not None:
+                self.travelled += float(np.linalg.norm(t - self._last_position))
+            self._last_position = t.copy()
+            self.route.seed(R, t, np.array([1.0, 0.0, 0.0]))
+            heading = self.route.begin(R, t, self.travelled, self.sizer.radius)
+            min_points = self.p["min_section_points"]
+            select = lambda sec, g: self.route.select(sec, g, min_points)  # noqa: E731
+        result = self.estimator.estimate_views(views, self.velocity_base(now), heading=heading,
+                                               geometry=self.sizer.geometry(), select=select)
+        route_state = self.route.state if select is not None else None
+        if select is not None:
+            self.route.accept(result.g1, result.g2)
+        in_junction = route_state is not None and route_state.mode != "tunnel"
+        self.sizer.update(result.section_points, result.section_labels, self.p["min_section_points"],
+                          now, hold=in_junction or not counting)
         if not counting:  # step 9 counts only in flight along the tunnel (count_states)
             self.estimator.reset()
         self.counts.processed += 1
         self.counts.invalid += int(not result.valid)
         self.last = result
-        terminated = counting and result.terminated
+        reason = ""
+        if counting and result.terminated:
+            reason = f"fewer than 2 valid points for {self.p['k']} cycles (step 9)"
+        elif counting and self.route.ended:
+            reason = self.route.ended
+        terminated = bool(reason)
         terminated_now = terminated and not self.terminated
         self.terminated = self.terminated or terminated_now
-        return PerceptionOutput(result, stamp, counting, terminated, terminated_now)
+        return PerceptionOutput(result, stamp, counting, terminated, terminated_now, route_state, reason)
 
     # --- status -------------------------------------------------------------------------------
 
@@ -279,6 +340,8 @@ class PerceptionCore:
             "processed": c.processed, "malformed": c.malformed, "wrong_frame": c.wrong_frame,
             "not_merged": c.not_merged, "invalid": c.invalid,
             "velocity_known": self.velocity_base(now) is not None,
+            "tunnel_radius": self.sizer.radius if self.sizer.radius is not None else float("nan"),
+            "junction": self.route.state.describe(),
         }
         if self.terminated:
             return "WARN", "terminated (step 9)", values

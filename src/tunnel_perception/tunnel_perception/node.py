@@ -15,8 +15,11 @@ Publishes ``/perception/heartbeat`` (std_msgs/Header: the header of every cloud 
 on arrival, bad layouts included; control_node's "the clouds are alive"), ``/perception/axis`` (only when valid,
 stamped with the newest merged cloud's stamp),
 ``/perception/terminated`` (std_msgs/Bool, latched; false at start, true once the step-9 counter
-reaches k, and it stays true), ``/perception/debug/points``, ``/perception/debug/sections`` and
-``/perception_node/status``.
+reaches k or an open space ends the mission, and it stays true), ``/perception/junction``
+(std_msgs/String, latched: the route policy's state when it changes, e.g. "junction: straight
+(openings left), junctions 1"), ``/perception/debug/points``, ``/perception/debug/sections`` and
+``/perception_node/status``. ``/perception/route`` (std_msgs/String: "left", "straight right", ...)
+replaces the routes of the next junctions (the ``route`` parameter).
 """
 
 from __future__ import annotations
@@ -81,9 +84,12 @@ class PerceptionNode(Node):
         self.create_subscription(PoseStamped, "/vehicle/pose", self._on_pose, SENSOR_QOS)
         self.create_subscription(String, "/control/mission_state", lambda m: self.core.on_mission(m.data),
                                  LATCHED_QOS)
+        self.create_subscription(String, "/perception/route", self._on_route, COMMAND_QOS)
         self.heartbeat_pub = self.create_publisher(Header, "/perception/heartbeat", SENSOR_QOS)
         self.axis_pub = self.create_publisher(PoseStamped, "/perception/axis", COMMAND_QOS)
         self.term_pub = self.create_publisher(Bool, "/perception/terminated", LATCHED_QOS)
+        self.junction_pub = self.create_publisher(String, "/perception/junction", LATCHED_QOS)
+        self._junction = ""
         self.points_pub = self.create_publisher(MarkerArray, "/perception/debug/points", COMMAND_QOS)
         self.sections_pub = self.create_publisher(PointCloud2, "/perception/debug/sections", SENSOR_QOS)
         self.term_pub.publish(Bool(data=False))
@@ -132,8 +138,18 @@ class PerceptionNode(Node):
         self.core.on_velocity((v.x, v.y, v.z), self._now())
 
     def _on_pose(self, msg: PoseStamped) -> None:
-        o = msg.pose.orientation
-        self.core.on_attitude((o.x, o.y, o.z, o.w), self._now())
+        p, o = msg.pose.position, msg.pose.orientation
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.core.on_pose(stamp, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w), self._now())
+
+    def _on_route(self, msg: String) -> None:
+        routes = [r for r in msg.data.replace(",", " ").split() if r]
+        try:
+            self.core.set_route(routes)
+        except ValueError as exc:
+            self.get_logger().error(f"/perception/route '{msg.data}' ignored: {exc}")
+            return
+        self.get_logger().info(f"route for the next junctions: {', '.join(routes) or 'straight on'}")
 
     # --- outputs ----------------------------------------------------------------------------
 
@@ -142,9 +158,14 @@ class PerceptionNode(Node):
         self.latency.add(result.latency_s)
         if result.valid:
             self.axis_pub.publish(axis_pose(result, stamp, frame))
+        if out.route is not None and out.route.describe() != self._junction:
+            self._junction = out.route.describe()
+            self.junction_pub.publish(String(data=self._junction))
+            if out.route.mode != "tunnel":
+                self.get_logger().info(f"junction: {self._junction}")
         if out.terminated_now:
             self.term_pub.publish(Bool(data=True))
-            self.get_logger().warning(f"terminating: fewer than 2 valid points for {self.p['k']} cycles (step 9)")
+            self.get_logger().warning(f"terminating: {out.reason}")
         if self.p["debug"]:
             self.points_pub.publish(candidate_markers(result, stamp, frame))
             if self.sections_pub.get_subscription_count() > 0:

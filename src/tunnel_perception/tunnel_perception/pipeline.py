@@ -30,7 +30,7 @@ from tunnel_common.params import Param, ParamSet, require, strictly_increasing
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points
 from tunnel_perception.neighbours import NormalsFn, lazy_mean_normal, mean_normal_from
-from tunnel_perception.robust import Candidate, robust_axis, step2_section_distances, step9_counter
+from tunnel_perception.robust import Candidate, CentroidSelector, robust_axis, step2_section_distances, step9_counter
 from tunnel_perception.simple import simple_axis
 from tunnel_perception.voxel_cloud import LazyVoxelCloud, StaticCloud, voxel_downsample
 
@@ -86,6 +86,8 @@ PERCEPTION_PARAMS = ParamSet(
         Param("normal_k", 12, "points of the neighbourhood whose PCA gives a surface normal", at_least=3),
         Param("push_margin", 0.1, "step 6 moves an invalid point by d_safe - d_g,i + push_margin", "m",
               greater_than=0.0),
+        Param("path_clearance", True, "the path to G1 and G2, not only the two points, keeps d_safe from W_s: "
+              "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
               "(0 = auto from sample_columns, 1 = every pixel)", at_least=0),
         Param("sample_columns", 160, "simple, auto pixel_stride: about this many lattice columns per image",
@@ -181,22 +183,46 @@ class AxisEstimator:
         """One cycle on a cloud in base_link ((N, 3), or (H, W, 3) organized); NaN rows are ignored."""
         return self.estimate_views([CloudView.identity(np.asarray(points))], velocity)
 
-    def estimate_views(self, views: Sequence[CloudView], velocity: np.ndarray | None = None) -> AxisResult:
-        """One cycle on the newest cloud of each camera (each in its own frame + its transform)."""
+    def estimate_views(self, views: Sequence[CloudView], velocity: np.ndarray | None = None, *,
+                       heading: np.ndarray | None = None, geometry: Any = None,
+                       select: CentroidSelector | None = None) -> AxisResult:
+        """One cycle on the newest cloud of each camera (each in its own frame + its transform).
+        ``heading`` overrides F (a turn into a branch), ``geometry`` (a
+        :class:`tunnel_perception.sizing.SectionGeometry`) the section distances and the range of
+        this cycle, ``select`` step 4's centroids (junctions, :func:`robust_axis`)."""
         t0 = time.perf_counter()
-        p = self.p
-        F = heading_from(velocity, p["min_speed"])
+        p = self._cycle_params(geometry)
+        F = heading_from(velocity, p["min_speed"]) if heading is None else heading_from(heading, 0.0)
         if p["algorithm"] == "robust":
             width = max((v.points.shape[1] for v in views if v.points.ndim == 3 and v.points.shape[0] > 1), default=1)
             block = auto_stride(width, p["block_columns"])
             source: Any = LazyVoxelCloud(views, p["voxel_size"], self.c, p["max_range"], block,
                                          expected=self._voxels)
         else:
-            source = StaticCloud(self.lattice_downsampled(views))
-        result = self._run(source, F, lambda index: lazy_mean_normal(index, p["normal_k"], self.c))
+            source = StaticCloud(self.lattice_downsampled(views, p["max_range"]))
+        result = self._run(source, F, lambda index: lazy_mean_normal(index, p["normal_k"], self.c), p, select)
         self._voxels = result.n_points
         result.latency_s = time.perf_counter() - t0
         return result
+
+    def estimate_cloud(self, W: np.ndarray, velocity: np.ndarray | None = None, *, heading: np.ndarray | None = None,
+                       geometry: Any = None, select: CentroidSelector | None = None) -> AxisResult:
+        """One cycle on a W_s downsampled elsewhere (base_link, the vehicle at the origin): the local
+        map's voxel centroids. The same options as :meth:`estimate_views`."""
+        t0 = time.perf_counter()
+        p = self._cycle_params(geometry)
+        F = heading_from(velocity, p["min_speed"]) if heading is None else heading_from(heading, 0.0)
+        result = self._run(StaticCloud(W), F, lambda index: lazy_mean_normal(index, p["normal_k"], self.c), p,
+                           select)
+        result.latency_s = time.perf_counter() - t0
+        return result
+
+    def _cycle_params(self, geometry: Any) -> dict[str, Any]:
+        """The parameters of one cycle: the sizer's distances and range replace d1, d2, max_range."""
+        if geometry is None:
+            return self.p
+        D = [float(x) for x in geometry.distances]
+        return {**self.p, "distances": D, "d1": D[0], "d2": D[-1], "max_range": float(geometry.max_range)}
 
     def estimate_downsampled(self, W: np.ndarray, F: np.ndarray, normals: NormalsFn | None = None) -> AxisResult:
         """Steps 2-9 on an already downsampled cloud W_s (the reference pipeline's entry).
@@ -207,26 +233,30 @@ class AxisEstimator:
         result.latency_s = time.perf_counter() - t0
         return result
 
-    def lattice_downsampled(self, views: Sequence[CloudView]) -> np.ndarray:
+    def lattice_downsampled(self, views: Sequence[CloudView], max_range: float | None = None) -> np.ndarray:
         """W_s of the simple algorithm: voxel grid of the lattice samples (every ``pixel_stride``-th
         pixel) of all views within max_range."""
         p = self.p
-        pts = select_points(views, self.c, p["max_range"], p["pixel_stride"], p["sample_columns"])
+        pts = select_points(views, self.c, p["max_range"] if max_range is None else max_range, p["pixel_stride"],
+                            p["sample_columns"])
         return voxel_downsample(pts, p["voxel_size"])
 
-    def _run(self, source: Any, F: np.ndarray, normals_for: Any) -> AxisResult:
-        p = self.p
+    def _run(self, source: Any, F: np.ndarray, normals_for: Any, p: Mapping[str, Any] | None = None,
+             select: CentroidSelector | None = None) -> AxisResult:
+        p = self.p if p is None else p
         if p["algorithm"] == "simple":
             out = simple_axis(source.points, self.c, F, p)
             g1, g2 = out.g1, out.g2
             extra: dict[str, Any] = {"gravity_centres": {"ga": out.ga, "gb": out.gb, "gc": out.gc, "gd": out.gd}}
             n_valid, adjusted = (2 if out.valid else 0), False
         else:
-            rob = robust_axis(source, self.c, F, p, normals_for)
+            rob = robust_axis(source, self.c, F, p, normals_for, select)
             g1, g2 = rob.g1, rob.g2
             extra = {"candidates": rob.candidates, "section_points": rob.sections.points,
                      "section_labels": rob.sections.labels}
-            n_valid, adjusted = sum(1 for x in rob.candidates if x.valid), rob.adjusted_used
+            # a blocked path counts as no estimate for step 9: a tunnel blocked ahead ends the mission
+            n_valid = 0 if rob.path_blocked else sum(1 for x in rob.candidates if x.valid)
+            adjusted = rob.adjusted_used
         self.counter, terminated = step9_counter(self.counter, n_valid, p["k"])
         valid = g1 is not None and g2 is not None
         if terminated:

@@ -44,7 +44,8 @@ class RobustOutcome:
     sections: Sections  # step 3 (eq. 10)
     g1: np.ndarray | None  # step 8
     g2: np.ndarray | None
-    adjusted_used: bool  # G1 or G2 comes from step 6
+    adjusted_used: bool  # G1 or G2 comes from step 6 (or was moved off clutter beside the path)
+    path_blocked: bool = False  # step 8 found two points but no clear path to them
 
 
 def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Sequence[float] = ()) -> np.ndarray:
@@ -99,6 +100,47 @@ def step8_closest_two(candidates: Sequence[Candidate], c: np.ndarray) -> tuple[C
     return valid[0], valid[1]
 
 
+def path_samples(c: np.ndarray, g1: np.ndarray, g2: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` along the path the vehicle flies: from a third of the way to G1
+    (nearer, the vehicle's own clearance decides) to G1, then on to G2."""
+    out = []
+    for a, b, start in ((c, g1, 1.0 / 3.0), (g1, g2, 0.0)):
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1)
+        f = np.linspace(start, 1.0, n)
+        out.append(a[None, :] + f[:, None] * (b - a)[None, :])
+    return np.vstack(out)
+
+
+def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
+                     push_margin: float, spacing: float, tries: int = 3) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """After step 8, the path to G1 and G2 (not only the two points) keeps d_safe from every point of
+    W_s: clutter beside the path (a machine at the wall, a block on the floor, a duct under the roof)
+    moves the axis estimate sideways, perpendicular to the path, by d_safe - d + push_margin at the
+    worst sample, up to ``tries`` times. Returns (G1, G2, moved, clear)."""
+    moved = False
+    for _ in range(tries + 1):
+        samples = path_samples(c, g1, g2, spacing)
+        cloud.add_balls(samples, d_safe)
+        index = BruteForceIndex(cloud.points)
+        if not len(index):
+            return g1, g2, moved, True
+        d = index.clearance(samples)
+        worst = int(np.argmin(d))
+        if d[worst] > d_safe:
+            return g1, g2, moved, True
+        _, nearest = index.nearest(samples[worst], 1)
+        away = samples[worst] - index.points[nearest[0]]
+        along = g2 - c
+        along = along / max(float(np.linalg.norm(along)), 1e-9)
+        away = away - float(np.dot(away, along)) * along
+        norm = float(np.linalg.norm(away))
+        if norm < 1e-9:
+            return g1, g2, moved, False
+        shift = away / norm * (d_safe - float(d[worst]) + push_margin)
+        g1, g2, moved = g1 + shift, g2 + shift, True
+    return g1, g2, moved, False
+
+
 def step9_counter(counter: int, n_valid: int, k: int) -> tuple[int, bool]:
     """Step 9: increment the counter i when L has fewer than 2 valid points, else reset it to 0;
     terminate when it reaches k."""
@@ -125,14 +167,23 @@ def neighbourhood_reach(voxel: float) -> float:
     return max(0.1, 4.0 * voxel)
 
 
+#: Step 4's list L replaced before validation: (sections, centroids g) -> the centroids to use
+#: (N, 3; NaN: none). Mode M3 restricts a junction's sections to the route's corridor this way.
+CentroidSelector = Callable[[Sections, np.ndarray], np.ndarray]
+
+
 def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
-                normals_for: Callable[[BruteForceIndex], MeanNormalFn]) -> RobustOutcome:
+                normals_for: Callable[[BruteForceIndex], MeanNormalFn],
+                select: CentroidSelector | None = None) -> RobustOutcome:
     """Steps 2-8. W_s is read from ``cloud`` after asking it for the regions each step uses:
     the slabs (steps 3-4), the neighbourhoods of the centroids (steps 5-6) and of the adjusted
-    points (step 7). ``normals_for(index)`` gives step 6's mean normal near a point of W_s."""
+    points (step 7). ``normals_for(index)`` gives step 6's mean normal near a point of W_s;
+    ``select`` may replace step 4's centroids (junctions) before steps 5-8 validate them."""
     D = step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"])
     cloud.add_slabs(F, D, p["epsilon"])
     sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"])
+    if select is not None:
+        g = select(sections, g)
     present = np.flatnonzero(np.isfinite(g[:, 0]))
     candidates: list[Candidate] = []
     if present.size:
@@ -158,5 +209,12 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     if pick is None:
         return RobustOutcome(candidates, sections, None, None, False)
     a, b = pick
-    return RobustOutcome(candidates, sections, a.position.copy(), b.position.copy(),
-                         ADJUSTED in (a.status, b.status))
+    g1, g2 = a.position.copy(), b.position.copy()
+    adjusted = ADJUSTED in (a.status, b.status)
+    if p["path_clearance"]:
+        g1, g2, moved, clear = step8_clear_path(cloud, c, g1, g2, p["d_safe"], p["push_margin"],
+                                                max(p["voxel_size"], 0.05))
+        if not clear:  # no clear path to the axis estimate: this cycle has none
+            return RobustOutcome(candidates, sections, None, None, False, path_blocked=True)
+        adjusted = adjusted or moved
+    return RobustOutcome(candidates, sections, g1, g2, adjusted)

@@ -354,6 +354,7 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
     dt = 1.0 / p["rate"]
     frame_every = max(1, int(round(p["rate"] / p["camera_rate"])))
     log_every = max(1, int(round(p["rate"] / p["log_rate"])))
+    stack.on_mission(MissionState.PREFLIGHT.value)  # the mission's first state, as the graph latches it
     log = QuadrotorFlightLog(world_points=world.points, world_axis=world.axis)
     perceived, g1_map, g2_map = math.nan, None, None
     switched_to_simple = False
@@ -439,6 +440,8 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
         else None,
         "terminated_cycles": st.terminations, "switched_to_simple": switched_to_simple,
         "navigation": dict(stack.navigation.counts.__dict__),
+        "termination": st.termination,
+        "junction_events": [{"t": round(t, 2), "state": text} for t, text in st.route_events],
     }
     log.fcu_log = fcu.log
     log.hover_status = core.hover.status()

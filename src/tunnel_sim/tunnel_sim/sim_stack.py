@@ -44,6 +44,8 @@ class StackStats:
     adjusted: int = 0
     terminations: int = 0
     latency_s: list[float] = field(default_factory=list)
+    route_events: list[tuple[float, str]] = field(default_factory=list)  # (t, the junction state, when it changed)
+    termination: str = ""  # why perception terminated (first time)
 
 
 class SimulatedStack:
@@ -78,15 +80,17 @@ class SimulatedStack:
                 core.on_mission(state)
 
     def on_pose(self, t: float, position: np.ndarray, quat_xyzw: np.ndarray) -> None:
-        """/vehicle/pose, stamped t (navigation's pose history)."""
+        """/vehicle/pose, stamped t: navigation's and perception's pose histories."""
         self.navigation.on_pose(t, position, quat_xyzw)
+        for core in (self.robust, self.simple):
+            if core is not None:
+                core.on_pose(t, position, quat_xyzw, t)
 
     def on_frame(self, t: float, frames: Sequence[tuple[CameraMount, np.ndarray]], velocity_map: np.ndarray,
                  quat_xyzw: np.ndarray) -> None:
         """A camera frame at t: every camera's cloud (optical frame), the velocity and attitude."""
         core = self.perception
         core.on_velocity(velocity_map, t)
-        core.on_attitude(quat_xyzw, t)
         for mount, img in frames:
             core.on_cloud(mount.name, img, int(round(t * NS)), mount.frame, t)
         self._poll(t)
@@ -112,5 +116,9 @@ class SimulatedStack:
         st.adjusted += int(r.mode == "adjusted")
         st.terminations += int(po.terminated)
         st.latency_s.append(r.latency_s)
+        if po.route is not None and (not st.route_events or st.route_events[-1][1] != po.route.describe()):
+            st.route_events.append((t, po.route.describe()))
+        if po.terminated_now:
+            st.termination = po.reason
         cmd = self.navigation.on_axis(po.stamp_ns / NS, r.g1, axis_direction(r.g1, r.g2)) if r.valid else None
         self._pending.append((po.stamp_ns / NS + self.latency, Delivery(po, cmd)))

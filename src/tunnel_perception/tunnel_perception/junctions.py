@@ -1,0 +1,356 @@
+"""Junctions and open spaces: mode M3 for perception (the paper's Section 3 suggests a third mode).
+
+At a cross-cut the section planes also cut the branch's walls far to the side, and their points
+pull the gravity centres into the branch; in an open space (a chamber larger than the tunnel) the
+sections are no tunnel's at all. The kinematic law (:class:`tunnel_navigation.law.AxisFollower`)
+and the real stack (:class:`RoutePolicy`, run by :class:`tunnel_perception.core.PerceptionCore`)
+share the primitives here:
+
+- the *reference line* runs through the last G1 along the axis direction averaged over the last
+  ``junction_memory`` metres;
+- a cycle in which more than ``junction_fraction`` of a section's points lie farther than the
+  gate from the reference line is a junction (:func:`is_junction`);
+- straight on (M3): the sections are restricted to the corridor within the gate of the reference
+  line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
+  than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
+  chamber) is replaced by the line's own point in that plane (:func:`line_plane_intersection`);
+- M3 ends once the sections have been narrow over ``junction_exit`` (tunnel radii of travel);
+- a junction longer than ``junction_max_length`` radii, or corridors without a surrounding wall
+  over ``open_length`` radii, is an open space: the mission ends (as step 9 does).
+
+:class:`RoutePolicy` adds the route: ``straight`` (the default at every junction), ``left`` or
+``right`` for the next junctions, in order. A turn waits until the vehicle is abreast of the
+branch's centre (its wide points' mean position along the reference line, less ``turn_lead``
+radii), then slices along the branch direction (the sections' heading F is the horizontal
+direction from the reference line to the branch's wide points) until the vehicle flies along it;
+the branch is then the tunnel.
+
+Sizes are in tunnel radii (rho, :mod:`tunnel_perception.sizing`), so a lab tunnel and a mine
+drift need no retuning.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from tunnel_common.geometry import angle_between, unit
+from tunnel_common.params import Param, ParamSet
+from tunnel_perception.sections import Sections
+
+ROUTES = ("straight", "left", "right")
+UP = np.array([0.0, 0.0, 1.0])
+
+JUNCTION_PARAMS = ParamSet(
+    "junctions",
+    (
+        Param("junctions", True, "detect junctions and open spaces and follow the route through them (mode M3); "
+              "false: the paper's algorithm, which may follow a branch"),
+        Param("route", [], "what to do at the next junctions, in order: straight, left or right (empty: straight on at "
+              "every junction); /perception/route replaces it in flight"),
+        Param("junction_gate", 1.8, "section points farther than this many tunnel radii from the axis line mark a "
+              "junction", greater_than=1.0),
+        Param("junction_fraction", 0.05, "share of a section's points beyond the gate that makes a junction",
+              greater_than=0.0, less_than=1.0),
+        Param("junction_memory", 3.0, "the reference direction is the axis direction averaged over this distance "
+              "travelled", "m", greater_than=0.0),
+        Param("junction_exit", 1.0, "M3 ends after the sections have been narrow over this many tunnel radii of "
+              "travel", at_least=0.0),
+        Param("junction_max_length", 8.0, "a junction longer than this many tunnel radii of travel is an open space: "
+              "the mission ends", greater_than=0.0),
+        Param("open_coverage", 0.4, "in a junction, corridor points around less than this share of the directions "
+              "around the axis line are no tunnel wall (an open side, a chamber)", greater_than=0.0, less_than=1.0),
+        Param("open_length", 2.0, "corridors without a surrounding wall over this many tunnel radii of travel: an "
+              "open space, the mission ends", greater_than=0.0),
+        Param("turn_lead", 0.3, "a turn starts this many tunnel radii before the vehicle is abreast of the branch's "
+              "centre", at_least=0.0),
+    ),
+)
+
+
+# --- primitives (shared with the kinematic law) -----------------------------------------------
+
+def off_line_sq(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Squared distance of each point from the line (point, unit direction)."""
+    rel = np.asarray(points, dtype=float) - point
+    return np.einsum("ij,ij->i", rel, rel) - (rel @ direction) ** 2
+
+
+def is_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float, fraction: float) -> bool:
+    """True when more than ``fraction`` of a section's points lie farther than ``gate`` from the
+    reference line (point, unit direction): a branch's walls seen far to the side."""
+    wide = off_line_sq(sec.points, point, direction) > gate * gate
+    n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
+    return bool(np.any(n_wide > fraction * sec.counts))
+
+
+def gated_centroids(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
+                    min_points: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Centroids of the first and last sections using only the points within ``gate`` of the
+    reference line (None when either has fewer than ``min_points`` such points, or gate is 0)."""
+    if gate <= 0:
+        return None, None
+    keep = off_line_sq(sec.points, point, direction) <= gate * gate
+    out = []
+    for i in (0, sec.counts.size - 1):
+        sel = keep & (sec.labels == i)
+        if np.count_nonzero(sel) < min_points:
+            return None, None
+        out.append(sec.points[sel].mean(axis=0))
+    return out[0], out[1]
+
+
+def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np.ndarray,
+                            normal: np.ndarray) -> np.ndarray:
+    """Where the line (point, direction) crosses the plane through origin with the given normal;
+    the line's point nearest the origin when they are parallel."""
+    denom = float(np.dot(direction, normal))
+    if abs(denom) < 1e-9:
+        return point + np.dot(origin - point, direction) * direction
+    return point + (float(np.dot(origin - point, normal)) / denom) * direction
+
+
+def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 12) -> float:
+    """Share of ``bins`` equal sectors around the line (point, direction) that hold a point: ~1 for
+    the walls of a tunnel seen all round, ~1/4 for a floor alone."""
+    if len(points) == 0:
+        return 0.0
+    rel = np.asarray(points, dtype=float) - point
+    rel = rel - np.outer(rel @ direction, direction)
+    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
+        np.cross(direction, [1.0, 0.0, 0.0]))
+    e2 = np.cross(direction, e1)
+    a = np.arctan2(rel @ e2, rel @ e1)
+    hit = np.unique(np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins)
+    return hit.size / bins
+
+
+# --- the route policy of the real stack -------------------------------------------------------
+
+@dataclass(frozen=True)
+class RouteState:
+    """What the policy is doing (for the junction topic and the status)."""
+
+    mode: str  # "tunnel", "junction" (M3 straight), "approach" (M3, a turn pending), "turn", "open"
+    route: str  # what is done at the current (or the next) junction
+    junctions: int  # junctions met so far
+    openings: tuple[str, ...] = ()  # sides of the current junction with a branch: "left", "right"
+    branch: np.ndarray | None = None  # map: the branch direction taken by a turn
+
+    def describe(self) -> str:
+        text = f"{self.mode}: {self.route}"
+        if self.openings:
+            text += f" (openings {', '.join(self.openings)})"
+        return text + f", junctions {self.junctions}"
+
+
+@dataclass
+class _Junction:
+    route: str
+    start_s: float  # travel at entry
+    narrow_since: float | None = None  # travel when the sections became narrow again
+    open_since: float | None = None  # travel when the corridors lost their surrounding wall
+    openings: dict[str, np.ndarray] = field(default_factory=dict)  # side -> wide points' mean (map)
+
+
+def _to_body(R: np.ndarray, t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return R.T @ (np.asarray(p, dtype=float) - t)
+
+
+class RoutePolicy:
+    """Junction detection, M3 straight on, turns into branches, open spaces (module docstring).
+
+    Each cycle: :meth:`begin` with the cycle's pose (map <- base_link) and the travel so far
+    (the heading it returns overrides F during a turn); :meth:`select` on the cycle's sections and
+    centroids (base_link) returns the ones to estimate from; :meth:`accept` with the cycle's G1, G2
+    (base_link) keeps the reference line. ``ended`` tells that an open space ends the mission."""
+
+    def __init__(self, params: Mapping[str, Any]):
+        self.p = JUNCTION_PARAMS.validate(dict(params), allow_unknown=True)
+        self.queue: list[str] = [self._route(r) for r in self.p["route"]]
+        self.reference: tuple[np.ndarray, np.ndarray] | None = None  # map: point, unit direction
+        self.junction: _Junction | None = None
+        self.turn: tuple[np.ndarray, np.ndarray] | None = None  # map: start point, branch direction
+        self.count = 0
+        self.ended: str | None = None
+        self._pose: tuple[np.ndarray, np.ndarray] = (np.eye(3), np.zeros(3))
+        self._s = 0.0
+        self._radius = 1.0
+
+    @staticmethod
+    def _route(text: str) -> str:
+        r = str(text).strip().lower()
+        if r not in ROUTES:
+            raise ValueError(f"route '{text}' must be one of {', '.join(ROUTES)}")
+        return r
+
+    def set_route(self, routes: Sequence[str]) -> None:
+        """Replace the routes of the next junctions (the current one keeps its choice)."""
+        self.queue = [self._route(r) for r in routes]
+
+    @property
+    def state(self) -> RouteState:
+        j = self.junction
+        if self.ended:
+            mode = "open"
+        elif self.turn is not None:
+            mode = "turn"
+        elif j is not None:
+            mode = "approach" if j.route != "straight" else "junction"
+        else:
+            mode = "tunnel"
+        route = j.route if j is not None else (self.queue[0] if self.queue else "straight")
+        branch = self.turn[1] if self.turn is not None else None
+        return RouteState(mode, route, self.count, tuple(sorted(j.openings)) if j else (), branch)
+
+    # --- per cycle ---------------------------------------------------------------------------
+
+    def begin(self, R: np.ndarray, t: np.ndarray, travelled: float, radius: float | None) -> np.ndarray | None:
+        """Start a cycle at the pose (R, t) after ``travelled`` metres; the heading F (base_link)
+        to slice with during a turn, else None (the vehicle's own heading)."""
+        self._pose = (np.asarray(R, dtype=float), np.asarray(t, dtype=float))
+        self._s = float(travelled)
+        if radius is not None:
+            self._radius = float(radius)
+        if self.turn is None:
+            return None
+        return R.T @ self.turn[1]
+
+    def select(self, sec: Sections, g: np.ndarray, min_points: int) -> np.ndarray:
+        """The centroids to estimate from (N, 3; NaN: none) given this cycle's sections and their
+        centroids g, both in base_link."""
+        if not self.p["junctions"] or self.reference is None or self.ended:
+            return g
+        R, t = self._pose
+        p, rho = self.p, self._radius
+        gate = p["junction_gate"] * rho
+        point, direction = self._reference_body()
+        if self.turn is not None:
+            start, b = self.turn
+            point, direction = _to_body(R, t, start), R.T @ b
+        wide = is_junction(sec, point, direction, gate, p["junction_fraction"])
+        self._track(wide, sec, point, direction, gate)
+        if self.junction is None or self.turn is not None:
+            return g
+        return self._corridor(sec, point, direction, gate, min_points)
+
+    def accept(self, g1: np.ndarray | None, g2: np.ndarray | None) -> None:
+        """This cycle's G1, G2 (base_link; None when invalid): the reference line follows them in the
+        tunnel (not in a junction, where they come from the line itself)."""
+        if g1 is None or g2 is None:
+            return
+        R, t = self._pose
+        g1m, dm = R @ g1 + t, unit(R @ (np.asarray(g2) - np.asarray(g1)))
+        if self.turn is not None:
+            b = self.turn[1]
+            if angle_between(dm, b) < math.radians(25.0) and self.junction is None:
+                self.turn = None  # flying along the branch: it is the tunnel now
+                self.reference = (g1m, dm)
+            return
+        if self.junction is not None:
+            return
+        if self.reference is None:
+            self.reference = (g1m, dm)
+            self._ref_s = self._s
+            return
+        a = min(1.0, max(self._s - getattr(self, "_ref_s", self._s), 0.0) / self.p["junction_memory"])
+        self._ref_s = self._s
+        if angle_between(dm, self.reference[1]) < math.pi / 2:
+            self.reference = (g1m, unit((1 - a) * self.reference[1] + a * dm))
+
+    def seed(self, R: np.ndarray, t: np.ndarray, forward_body: np.ndarray) -> None:
+        """Before the first estimate: the reference line through the vehicle along ``forward_body``."""
+        if self.reference is None:
+            self.reference = (np.asarray(t, dtype=float).copy(), unit(np.asarray(R) @ forward_body))
+            self._ref_s = self._s
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _reference_body(self) -> tuple[np.ndarray, np.ndarray]:
+        R, t = self._pose
+        point, direction = self.reference
+        return _to_body(R, t, point), R.T @ direction
+
+    def _track(self, wide: bool, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> None:
+        p, rho, s = self.p, self._radius, self._s
+        j = self.junction
+        if wide and j is None:
+            self.count += 1
+            route = self.queue.pop(0) if self.queue else "straight"
+            j = self.junction = _Junction(route, s)
+        if j is None:
+            return
+        if wide:
+            j.narrow_since = None
+            self._openings(sec, point, direction, gate)
+        elif j.narrow_since is None:
+            j.narrow_since = s
+        if j.narrow_since is not None and s - j.narrow_since >= p["junction_exit"] * rho:
+            self.junction = None  # narrow again: the tunnel goes on
+            return
+        if s - j.start_s > p["junction_max_length"] * rho:
+            self.ended = f"a junction longer than {p['junction_max_length']:g} tunnel radii: an open space"
+        elif j.open_since is not None and s - j.open_since > p["open_length"] * rho:
+            self.ended = "no tunnel wall around the axis: an open space larger than the tunnel"
+        if j.route != "straight" and self.turn is None:
+            self._maybe_turn(j, rho)
+
+    def _openings(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> None:
+        """The sides of the reference line with wide points, and those points' mean (map)."""
+        R, t = self._pose
+        wide = off_line_sq(sec.points, point, direction) > gate * gate
+        if not np.any(wide):
+            return
+        pts = sec.points[wide]
+        left = unit(np.cross(R.T @ UP, direction))
+        side = (pts - point) @ left
+        for name, sel in (("left", side > 0), ("right", side < 0)):
+            if np.count_nonzero(sel) >= max(3, int(0.02 * len(sec.points))):
+                self.junction.openings[name] = R @ pts[sel].mean(axis=0) + t
+
+    def _maybe_turn(self, j: _Junction, rho: float) -> None:
+        """Turn once the vehicle is abreast of the branch's centre (less the lead)."""
+        centre = j.openings.get(j.route)
+        if centre is None:
+            return
+        t = self._pose[1]
+        ref_point, ref_dir = self.reference
+        along_branch = float(np.dot(centre - ref_point, ref_dir))
+        along_vehicle = float(np.dot(t - ref_point, ref_dir))
+        if along_vehicle < along_branch - self.p["turn_lead"] * rho:
+            return
+        foot = ref_point + along_branch * ref_dir
+        b = centre - foot
+        b = unit(b - np.dot(b, UP) * UP)  # horizontal: a branch leaves sideways
+        self.turn = (foot, b)
+        self.junction = None  # the branch is followed from here (a new junction may follow)
+
+    def _corridor(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
+                  min_points: int) -> np.ndarray:
+        """M3 straight on: per section the centroid of its corridor points when they surround the line,
+        else the line's point in the section's plane."""
+        j = self.junction
+        keep = off_line_sq(sec.points, point, direction) <= gate * gate
+        out = np.full((sec.counts.size, 3), np.nan)
+        open_sections = 0
+        F = unit(sec.origins[-1] - sec.origins[0]) if sec.counts.size > 1 else direction
+        for i in range(sec.counts.size):
+            sel = keep & (sec.labels == i)
+            pts = sec.points[sel]
+            on_line = line_plane_intersection(point, direction, sec.origins[i], F)
+            if len(pts) >= min_points and angular_coverage(pts, point, direction) >= self.p["open_coverage"]:
+                centre = pts.mean(axis=0)
+                # a corridor centroid pulled far off the line (a branch's floor in the corridor) is not used
+                out[i] = centre if np.linalg.norm(centre - on_line) <= 0.5 * self._radius else on_line
+            else:
+                open_sections += 1
+                out[i] = on_line
+        if open_sections == sec.counts.size:
+            j.open_since = self._s if j.open_since is None else j.open_since
+        else:
+            j.open_since = None
+        return out
