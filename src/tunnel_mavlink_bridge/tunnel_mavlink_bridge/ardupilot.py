@@ -1,4 +1,4 @@
-"""ArduPilot's (ArduCopter's) side of the protocol: custom modes, GUIDED_NOGPS, and the commands.
+"""ArduPilot's (ArduCopter's) side of the protocol: custom modes, GUIDED_NOGPS, take-off and landing.
 
 ArduCopter puts its flight mode number straight into HEARTBEAT.custom_mode (``Mode::Number`` in
 ArduCopter/mode.h, pymavlink's ``mode_mapping_acm``) with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED in
@@ -21,13 +21,15 @@ needs no position estimate is GUIDED_NOGPS (20): it is our "offboard" mode. Unli
 - On vision alone the EKF has no origin: SET_GPS_GLOBAL_ORIGIN (answered by GPS_GLOBAL_ORIGIN,
   no ACK) and a home (MAV_CMD_DO_SET_HOME) are needed before it will arm.
 - EKF health comes in EKF_STATUS_REPORT (ardupilotmega), not ESTIMATOR_STATUS.
+
+What ArduPilot shares with PX4 (arming, stream intervals, home) is :mod:`.personality`.
 """
 
 from __future__ import annotations
 
 import math
 
-from tunnel_mavlink_bridge.px4 import CommandSpec
+from tunnel_mavlink_bridge.personality import AutopilotPersonality, CommandSpec, UnknownModeError
 from tunnel_mavlink_bridge.wire import mavlink
 
 #: ArduCopter's Mode::Number (ArduCopter/mode.h); 8 (POSITION) and 10 (OF_LOITER) are retired.
@@ -53,14 +55,18 @@ def mode_name(custom_mode: int) -> str:
 
 
 def mode_number(name: str) -> int:
-    """ArduCopter mode number of a name; raises KeyError for an unknown name."""
-    return MODE_NUMBERS[name]
+    """ArduCopter mode number of a name; raises :class:`.UnknownModeError` for an unknown name."""
+    try:
+        return MODE_NUMBERS[name]
+    except KeyError:
+        raise UnknownModeError(f"unknown ArduCopter mode '{name}' (known: {', '.join(MODE_NUMBERS)})") from None
 
 
-class ArduPilotPersonality:
-    """The ArduPilot-specific parts of the bridge (same shape as :class:`.px4.Px4Personality`)."""
+class ArduPilotPersonality(AutopilotPersonality):
+    """ArduCopter: mode numbers, GUIDED_NOGPS for attitude targets, take-off in GUIDED, LAND as a mode."""
 
     name = "ardupilot"
+    title = "ArduPilot"
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     offboard_mode_name = "GUIDED_NOGPS"
     #: no "1 s of setpoints above 2 Hz" rule before the attitude mode
@@ -70,50 +76,21 @@ class ArduPilotPersonality:
     needs_origin = True
     estimator_message = mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT
 
-    def mode_of(self, heartbeat: object) -> str:
-        base = int(getattr(heartbeat, "base_mode", 0))
-        if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return "UNKNOWN"
-        return mode_name(int(getattr(heartbeat, "custom_mode", 0)))
+    def mode_name_of(self, custom_mode: int) -> str:
+        return mode_name(custom_mode)
 
-    @staticmethod
-    def armed_of(heartbeat: object) -> bool:
-        return bool(int(getattr(heartbeat, "base_mode", 0)) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    def is_offboard(self, mode: str) -> bool:
-        return mode == self.offboard_mode_name
-
-    def arm(self) -> CommandSpec:
-        return CommandSpec(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0), "arm")
-
-    def disarm(self) -> CommandSpec:
-        return CommandSpec(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0), "disarm")
-
-    def set_mode(self, name: str) -> CommandSpec:
-        return CommandSpec(mavlink.MAV_CMD_DO_SET_MODE,
-                           (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode_number(name))),
-                           f"mode {name}")
-
-    def offboard(self) -> CommandSpec:
-        return self.set_mode(self.offboard_mode_name)
+    def mode_params(self, name: str) -> tuple[float, ...]:
+        return (float(mode_number(name)),)
 
     def takeoff(self, altitude_above_home: float) -> CommandSpec:
         """MAV_CMD_NAV_TAKEOFF: ArduCopter reads param7 as the altitude above home (m), in GUIDED."""
         return CommandSpec(mavlink.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, 0.0, 0.0, float(altitude_above_home)),
                            "takeoff")
 
+    def takeoff_sequence(self, height_above_home: float, home_amsl: float | None) -> tuple[CommandSpec, ...]:
+        """GUIDED, then NAV_TAKEOFF to the height above home (the home altitude is not needed)."""
+        return self.set_mode("GUIDED"), self.takeoff(height_above_home)
+
     def land(self) -> CommandSpec:
         """The LAND mode (lands where it is, with or without a position estimate)."""
         return self.set_mode("LAND")
-
-    def message_interval(self, message_id: int, rate_hz: float) -> CommandSpec:
-        """MAV_CMD_SET_MESSAGE_INTERVAL, which ArduPilot accepts as PX4 does (param2 in us, -1 = off)."""
-        interval = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        return CommandSpec(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), interval),
-                           f"interval {message_id}")
-
-    @staticmethod
-    def set_home(lat_deg: float, lon_deg: float, alt_amsl_m: float) -> CommandSpec:
-        """MAV_CMD_DO_SET_HOME at a given location (param1 = 0: not the current position)."""
-        return CommandSpec(mavlink.MAV_CMD_DO_SET_HOME, (0.0, 0.0, 0.0, math.nan, float(lat_deg), float(lon_deg),
-                                                         float(alt_amsl_m)), "set home")

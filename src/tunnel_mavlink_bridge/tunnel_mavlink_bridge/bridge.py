@@ -6,12 +6,13 @@ supervisor (heartbeat, watchdog), the setpoint streamer, and a worker for link-u
 requests with SET_MESSAGE_INTERVAL, TIMESYNC). Commands block the caller until the ACK.
 
 Autopilot (``autopilot``): ``px4`` or ``ardupilot`` fixes the personality (:mod:`.px4`,
-:mod:`.ardupilot`); ``auto`` picks it from the first FCU HEARTBEAT's autopilot field
-(MAV_AUTOPILOT_PX4 = 12, MAV_AUTOPILOT_ARDUPILOTMEGA = 3) and logs it. Until it is known nothing
-mode-specific is sent: no stream requests, and every command is answered "denied: ... not
-identified". EKF origin (``ekf_origin``): at link-up, for ArduPilot without an origin (vision-only:
-no GPS_GLOBAL_ORIGIN on request), or always, the bridge sends SET_GPS_GLOBAL_ORIGIN until the FCU
-answers GPS_GLOBAL_ORIGIN, then MAV_CMD_DO_SET_HOME at the same point; arming waits for that.
+:mod:`.ardupilot`, both :class:`.personality.AutopilotPersonality`); ``auto`` picks it from the
+first FCU HEARTBEAT's autopilot field (MAV_AUTOPILOT_PX4 = 12, MAV_AUTOPILOT_ARDUPILOTMEGA = 3) and
+logs it. Until it is known nothing mode-specific is sent: no stream requests, and every command is
+answered "denied: ... not identified". EKF origin (``ekf_origin``): at link-up, for ArduPilot
+without an origin (vision-only: no GPS_GLOBAL_ORIGIN on request), or always, the bridge sends
+SET_GPS_GLOBAL_ORIGIN until the FCU answers GPS_GLOBAL_ORIGIN, then MAV_CMD_DO_SET_HOME at the same
+point; arming waits for that.
 
 Failsafe (documented in README): the bridge never arms, disarms or changes mode by itself. When
 the link is lost it reports ``link: lost`` (level ERROR) and stops the setpoint stream; when the
@@ -24,7 +25,6 @@ FCU's state; re-entering OFFBOARD is the mission's decision.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -34,21 +34,22 @@ from tunnel_mavlink_bridge.ardupilot import GUID_OPTIONS_THRUST_AS_THRUST, ArduP
 from tunnel_mavlink_bridge.commands import CommandClient, CommandOutcome, ParamClient
 from tunnel_mavlink_bridge.link import FcuLink
 from tunnel_mavlink_bridge.params import BridgeConfig
-from tunnel_mavlink_bridge.px4 import OFFBOARD_MIN_STREAM_S, CommandSpec, Px4Personality
+from tunnel_mavlink_bridge.personality import AutopilotPersonality, CommandSpec
+from tunnel_mavlink_bridge.px4 import OFFBOARD_MIN_STREAM_S, Px4Personality
 from tunnel_mavlink_bridge.setpoints import ENTRY_MARGIN_S, SetpointStreamer, make_setpoint
 from tunnel_mavlink_bridge.telemetry import TelemetryDecoder, VehiclePose, VehicleState
 from tunnel_mavlink_bridge.timesync import TimeSync, reply
 from tunnel_mavlink_bridge.vision import VisionForwarder
-from tunnel_mavlink_bridge.wire import mavlink
+from tunnel_mavlink_bridge.wire import mavlink, text_field
 
 PoseHandler = Callable[[VehiclePose], None]
 StateHandler = Callable[[VehicleState], None]
 
 TIMESYNC_PERIOD_S = 1.0
 TIMESYNC_FAST_PERIOD_S = 0.2
-PERSONALITIES = {"px4": Px4Personality, "ardupilot": ArduPilotPersonality}
+PERSONALITIES: dict[str, type[AutopilotPersonality]] = {"px4": Px4Personality, "ardupilot": ArduPilotPersonality}
 #: HEARTBEAT.autopilot -> personality name (autopilot = auto)
-AUTOPILOT_IDS = {mavlink.MAV_AUTOPILOT_PX4: "px4", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}
+AUTOPILOT_IDS = {personality.autopilot: name for name, personality in PERSONALITIES.items()}
 ORIGIN_WAIT_S = 5.0  # arm() waits this long for the EKF-origin exchange in progress
 NOT_IDENTIFIED = "denied: the flight stack is not identified yet (no FCU HEARTBEAT with a known autopilot)"
 
@@ -64,7 +65,8 @@ class MavlinkBridge:
         self._on_state = on_state
         self._log = logger or logging.getLogger("tunnel_mavlink_bridge")
         self._ros_now_ns = ros_now_ns
-        self.personality: Any = PERSONALITIES[config.autopilot]() if config.autopilot in PERSONALITIES else None
+        self.personality: AutopilotPersonality | None = (PERSONALITIES[config.autopilot]()
+                                                          if config.autopilot in PERSONALITIES else None)
         self._unknown_autopilot: int | None = None
         self.timesync = TimeSync()
         self.telemetry = TelemetryDecoder(self.timesync, self.personality, config.pose_source)
@@ -208,19 +210,17 @@ class MavlinkBridge:
         return ""
 
     def takeoff(self) -> CommandOutcome:
-        """MAV_CMD_NAV_TAKEOFF to ``takeoff_altitude`` above home. PX4: param7 AMSL (PX4's
-        MIS_TAKEOFF_ALT while the FCU has not reported HOME_POSITION). ArduPilot: GUIDED first, then
-        param7 = the altitude above home."""
+        """MAV_CMD_NAV_TAKEOFF to ``takeoff_altitude`` above home, as the personality sequences it. PX4:
+        param7 AMSL (PX4's MIS_TAKEOFF_ALT while the FCU has not reported HOME_POSITION). ArduPilot:
+        GUIDED first, then param7 = the altitude above home. Stops at the first command refused."""
         if self.personality is None:
             return CommandOutcome(False, NOT_IDENTIFIED)
-        if self.personality.name == "ardupilot":
-            mode = self._command(self.personality.set_mode("GUIDED"))
-            if not mode.ok:
-                return mode
-            return self._command(self.personality.takeoff(self.config.takeoff_altitude))
-        home = self.telemetry.home_altitude_amsl
-        alt = home + self.config.takeoff_altitude if home is not None else math.nan
-        return self._command(self.personality.takeoff(alt))
+        specs = self.personality.takeoff_sequence(self.config.takeoff_altitude, self.telemetry.home_altitude_amsl)
+        for spec in specs:
+            outcome = self._command(spec)
+            if not outcome.ok:
+                break
+        return outcome
 
     def land(self) -> CommandOutcome:
         if self.personality is None:
@@ -279,7 +279,7 @@ class MavlinkBridge:
         if kind in ("COMMAND_ACK", "STATUSTEXT"):
             self.commands.handle(msg)
             if kind == "STATUSTEXT":
-                self._log.info(f"FCU: {_text(msg.text)}")
+                self._log.info(f"FCU: {text_field(msg.text)}")
             return
         if kind == "TIMESYNC":
             now = self._ros_now_ns()
@@ -325,8 +325,7 @@ class MavlinkBridge:
             self.personality = personality
             self.telemetry.personality = personality
         self.streamer.rates_all_or_none = personality.rates_all_or_none
-        self._log.info(f"autopilot: {'PX4' if name == 'px4' else 'ArduPilot'} (detected from HEARTBEAT autopilot "
-                       f"{autopilot})")
+        self._log.info(f"autopilot: {personality.title} (detected from HEARTBEAT autopilot {autopilot})")
         if self.link.up:
             self._link_up_work()
 
@@ -421,12 +420,6 @@ class MavlinkBridge:
         self.origin_state = "set" if outcome.ok else f"origin set, home {outcome.words}"
         self._log.info(f"EKF origin set to {lat:.6f}, {lon:.6f}, {alt:.1f} m AMSL (vision-only flight)")
         self._origin_done.set()
-
-
-def _text(raw: Any) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.decode("utf-8", errors="replace")
-    return str(raw).rstrip("\x00").strip()
 
 
 def _msg_name(msg_id: int) -> str:

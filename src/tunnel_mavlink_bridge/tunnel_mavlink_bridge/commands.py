@@ -10,14 +10,13 @@ just before the ACK; the last warning-or-worse text seen while waiting becomes t
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from tunnel_mavlink_bridge.wire import mavlink
+from tunnel_mavlink_bridge.wire import mavlink, text_field
 
 IN_PROGRESS_TIMEOUT_S = 10.0
 
@@ -90,7 +89,7 @@ class CommandClient:
             pending.result = int(msg.result)
             pending.event.set()
         elif kind == "STATUSTEXT" and msg.severity <= mavlink.MAV_SEVERITY_WARNING:
-            text = _text(msg.text)
+            text = text_field(msg.text)
             with self._guard:
                 for pending in self._pending.values():
                     pending.reason = text
@@ -135,17 +134,6 @@ class CommandClient:
         return CommandOutcome(False, f"timeout: no COMMAND_ACK after {tries} tries", None, tries)
 
 
-def _text(raw: Any) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.decode("utf-8", errors="replace")
-    return str(raw).rstrip("\x00").strip()
-
-
-def nan_params(n: int) -> list[float]:
-    """``n`` NaN parameters: "use the current value / default" for position parameters of NAV commands."""
-    return [math.nan] * n
-
-
 class ParamClient:
     """The parameter micro-service, one parameter at a time: PARAM_REQUEST_READ / PARAM_SET, each
     answered by a PARAM_VALUE (fed to :meth:`handle`). Values are floats as on the wire (ArduPilot
@@ -165,7 +153,7 @@ class ParamClient:
     def handle(self, msg: Any) -> None:
         if msg.get_type() != "PARAM_VALUE":
             return
-        name = _text(msg.param_id)
+        name = text_field(msg.param_id)
         with self._guard:
             if self._waiting is not None and self._waiting[0] == name:
                 self._waiting[2].append(float(msg.param_value))

@@ -1,4 +1,4 @@
-"""PX4's side of the protocol: custom modes, the offboard rules, and the commands the bridge sends.
+"""PX4's side of the protocol: custom modes, the offboard rules, take-off and landing.
 
 PX4 packs its flight mode into HEARTBEAT.custom_mode as ``main_mode << 16 | sub_mode << 24``
 (``px4_custom_mode.h``) with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED set in base_mode. Main modes:
@@ -11,14 +11,14 @@ setpoint stream above 2 Hz for more than a second, and leaves it (the offboard-l
 COM_OBL_RC_ACT) when no setpoint arrives for COM_OF_LOSS_T seconds. The mode is switched with
 MAV_CMD_DO_SET_MODE(base_mode = CUSTOM_MODE_ENABLED, main, sub).
 
-ArduPilot has its own module (:mod:`.ardupilot`) with the same personality shape.
+What PX4 shares with ArduPilot (arming, stream intervals, home) is :mod:`.personality`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
+from tunnel_mavlink_bridge.personality import AutopilotPersonality, CommandSpec, UnknownModeError
 from tunnel_mavlink_bridge.wire import mavlink
 
 (MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED,
@@ -31,6 +31,9 @@ MAIN_NAMES = {MAIN_MANUAL: "MANUAL", MAIN_ALTCTL: "ALTCTL", MAIN_POSCTL: "POSCTL
 AUTO_NAMES = {SUB_READY: "AUTO.READY", SUB_TAKEOFF: "AUTO.TAKEOFF", SUB_LOITER: "AUTO.LOITER",
               SUB_MISSION: "AUTO.MISSION", SUB_RTL: "AUTO.RTL", SUB_LAND: "AUTO.LAND",
               SUB_FOLLOW_TARGET: "AUTO.FOLLOW_TARGET", SUB_PRECLAND: "AUTO.PRECLAND"}
+#: MAVROS-style name -> (main, sub)
+MODES = {**{name: (main, 0) for main, name in MAIN_NAMES.items()},
+         **{name: (MAIN_AUTO, sub) for sub, name in AUTO_NAMES.items()}}
 
 #: PX4's offboard entry rule: a stream above this rate ...
 OFFBOARD_MIN_RATE_HZ = 2.0
@@ -38,9 +41,6 @@ OFFBOARD_MIN_RATE_HZ = 2.0
 OFFBOARD_MIN_STREAM_S = 1.0
 #: PX4's COM_OF_LOSS_T default (s): offboard is lost after this long without a setpoint.
 COM_OF_LOSS_T_DEFAULT = 1.0
-
-#: COMPONENT_ARM_DISARM param2 that forces arming/disarming past PX4's checks.
-FORCE_MAGIC = 21196.0
 
 
 def custom_mode(main: int, sub: int = 0) -> int:
@@ -61,32 +61,20 @@ def mode_name(main: int, sub: int = 0) -> str:
 
 
 def mode_from_name(name: str) -> tuple[int, int]:
-    """(main, sub) of a MAVROS-style PX4 mode name; raises KeyError for an unknown name."""
-    for main, n in MAIN_NAMES.items():
-        if n == name:
-            return main, 0
-    for sub, n in AUTO_NAMES.items():
-        if n == name:
-            return MAIN_AUTO, sub
-    raise KeyError(name)
+    """(main, sub) of a MAVROS-style PX4 mode name; raises :class:`.UnknownModeError` for an unknown name."""
+    try:
+        return MODES[name]
+    except KeyError:
+        raise UnknownModeError(f"unknown PX4 mode '{name}' (known: {', '.join(MODES)})") from None
 
 
-@dataclass(frozen=True)
-class CommandSpec:
-    """A COMMAND_LONG to send: command id, the 7 params, and a name for messages."""
-
-    command: int
-    params: tuple[float, ...]
-    name: str
-
-
-class Px4Personality:
-    """The PX4-specific parts of the bridge: mode names, the offboard mode, command encodings."""
+class Px4Personality(AutopilotPersonality):
+    """PX4: main/sub custom modes, OFFBOARD after a second of setpoints, NAV_TAKEOFF to an AMSL altitude."""
 
     name = "px4"
+    title = "PX4"
     autopilot = mavlink.MAV_AUTOPILOT_PX4
     offboard_mode_name = "OFFBOARD"
-    #: PX4's offboard entry rule (> 2 Hz for 1 s before OFFBOARD) applies
     offboard_entry_rule = True
     #: PX4 takes any subset of SET_ATTITUDE_TARGET's body rates
     rates_all_or_none = False
@@ -94,32 +82,12 @@ class Px4Personality:
     needs_origin = False
     estimator_message = mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS
 
-    def mode_of(self, heartbeat: object) -> str:
-        base = int(getattr(heartbeat, "base_mode", 0))
-        if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return "UNKNOWN"
-        return mode_name(*split_custom_mode(int(getattr(heartbeat, "custom_mode", 0))))
+    def mode_name_of(self, custom_mode: int) -> str:
+        return mode_name(*split_custom_mode(custom_mode))
 
-    @staticmethod
-    def armed_of(heartbeat: object) -> bool:
-        return bool(int(getattr(heartbeat, "base_mode", 0)) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    def is_offboard(self, mode: str) -> bool:
-        return mode == self.offboard_mode_name
-
-    def arm(self) -> CommandSpec:
-        return CommandSpec(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, 0.0), "arm")
-
-    def disarm(self) -> CommandSpec:
-        return CommandSpec(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 0.0), "disarm")
-
-    def set_mode(self, name: str) -> CommandSpec:
+    def mode_params(self, name: str) -> tuple[float, ...]:
         main, sub = mode_from_name(name)
-        return CommandSpec(mavlink.MAV_CMD_DO_SET_MODE,
-                           (float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub)), f"mode {name}")
-
-    def offboard(self) -> CommandSpec:
-        return self.set_mode(self.offboard_mode_name)
+        return float(main), float(sub)
 
     def takeoff(self, altitude_amsl: float = math.nan) -> CommandSpec:
         """MAV_CMD_NAV_TAKEOFF: PX4 reads param7 as the altitude above mean sea level; NaN lets it
@@ -127,18 +95,10 @@ class Px4Personality:
         return CommandSpec(mavlink.MAV_CMD_NAV_TAKEOFF,
                            (math.nan, 0.0, 0.0, math.nan, math.nan, math.nan, float(altitude_amsl)), "takeoff")
 
+    def takeoff_sequence(self, height_above_home: float, home_amsl: float | None) -> tuple[CommandSpec, ...]:
+        """One NAV_TAKEOFF to home + height AMSL (MIS_TAKEOFF_ALT while PX4 has not reported HOME_POSITION)."""
+        return (self.takeoff(home_amsl + height_above_home if home_amsl is not None else math.nan),)
+
     def land(self) -> CommandSpec:
         """MAV_CMD_NAV_LAND at the current position (NaN position params): PX4 switches to AUTO.LAND."""
         return CommandSpec(mavlink.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan), "land")
-
-    def message_interval(self, message_id: int, rate_hz: float) -> CommandSpec:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: param2 in microseconds (-1 disables the stream)."""
-        interval = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
-        return CommandSpec(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (float(message_id), interval),
-                           f"interval {message_id}")
-
-    @staticmethod
-    def set_home(lat_deg: float, lon_deg: float, alt_amsl_m: float) -> CommandSpec:
-        """MAV_CMD_DO_SET_HOME at a given location (param1 = 0: not the current position)."""
-        return CommandSpec(mavlink.MAV_CMD_DO_SET_HOME, (0.0, 0.0, 0.0, math.nan, float(lat_deg), float(lon_deg),
-                                                         float(alt_amsl_m)), "set home")

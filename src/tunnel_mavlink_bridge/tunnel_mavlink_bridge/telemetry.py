@@ -24,6 +24,7 @@ import numpy as np
 
 from tunnel_common.geometry import quat_to_matrix
 from tunnel_mavlink_bridge.frames import frd_to_flu, mavlink_attitude_to_ros, ned_to_enu, wxyz_to_xyzw
+from tunnel_mavlink_bridge.personality import AutopilotPersonality
 from tunnel_mavlink_bridge.timesync import TimeSync
 from tunnel_mavlink_bridge.wire import mavlink
 
@@ -94,7 +95,8 @@ class VehicleState:
 class TelemetryDecoder:
     """Turns FCU messages into :class:`VehiclePose` samples and an up-to-date :class:`VehicleState`."""
 
-    def __init__(self, timesync: TimeSync, personality: Any = None, pose_source: str = "local_position"):
+    def __init__(self, timesync: TimeSync, personality: AutopilotPersonality | None = None,
+                 pose_source: str = "local_position"):
         if pose_source not in POSE_SOURCES:
             raise ValueError(f"pose_source must be one of {POSE_SOURCES}")
         self.timesync = timesync
@@ -126,7 +128,7 @@ class TelemetryDecoder:
         """(pose if this message completes one, whether the state changed)."""
         kind = msg.get_type()
         if kind == "HEARTBEAT":
-            armed = bool(int(msg.base_mode) & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            armed = AutopilotPersonality.armed_of(msg)
             if self.personality is None:
                 return None, self._update(armed=armed, mode="UNKNOWN", offboard=False)
             mode = self.personality.mode_of(msg)

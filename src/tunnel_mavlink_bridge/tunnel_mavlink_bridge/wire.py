@@ -29,6 +29,13 @@ DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
 mavlink: Any = mavutil.mavlink
 
+
+def text_field(raw: Any) -> str:
+    """A MAVLink char[] field (STATUSTEXT.text, PARAM_VALUE.param_id) as a str: NUL padding and spaces stripped."""
+    if isinstance(raw, bytes | bytearray):
+        raw = raw.decode("utf-8", errors="replace")
+    return str(raw).rstrip("\x00").strip()
+
 #: Unsigned messages accepted even when signing is on (the MAVLink guide's advice: radio status
 #: from a modem cannot be signed). Nothing that commands or informs the flight is in here.
 UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})

@@ -11,6 +11,7 @@ import pytest
 
 from tunnel_common.geometry import quat_to_matrix
 from tunnel_mavlink_bridge import px4
+from tunnel_mavlink_bridge.personality import FORCE_MAGIC
 from tunnel_mavlink_bridge.wire import mavlink
 from tunnel_sim.sim_fcu_commander import CommanderConfig, OffboardSetpoint, Px4Commander
 from tunnel_sim.sim_fcu_control import PositionGains, position_setpoint, thrust_attitude
@@ -81,7 +82,7 @@ def test_arming_rules():
     s.landed = False
     assert cmd.command(1.0, ARM, [0, 0, 0, 0, 0, 0, 0], s) == mavlink.MAV_RESULT_DENIED  # in the air
     assert cmd.armed and cmd.texts[-1][1] == "Disarming denied: not landed"
-    assert cmd.command(1.0, ARM, [0, px4.FORCE_MAGIC, 0, 0, 0, 0, 0], s) == mavlink.MAV_RESULT_ACCEPTED
+    assert cmd.command(1.0, ARM, [0, FORCE_MAGIC, 0, 0, 0, 0, 0], s) == mavlink.MAV_RESULT_ACCEPTED
     assert not cmd.armed
 
 

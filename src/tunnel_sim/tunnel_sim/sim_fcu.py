@@ -64,9 +64,8 @@ from tunnel_mavlink_bridge.frames import (
     mavlink_attitude_to_ros,
     xyzw_to_wxyz,
 )
-from tunnel_mavlink_bridge.wire import SigningGuard, configure_signing, load_signing_key, mavlink
-from tunnel_sim.sim_fcu_commander import EARTH_RADIUS_M as EARTH_R
-from tunnel_sim.sim_fcu_commander import CommanderConfig, OffboardSetpoint, make_commander
+from tunnel_mavlink_bridge.wire import SigningGuard, configure_signing, load_signing_key, mavlink, text_field
+from tunnel_sim.sim_fcu_commander import COMMANDERS, CommanderConfig, OffboardSetpoint, geodetic, make_commander
 from tunnel_sim.sim_fcu_dynamics import DYNAMICS, BodyState, make_dynamics
 
 M = mavlink
@@ -85,11 +84,9 @@ ESTIMATOR_GOOD = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATO
                   | M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_VERT_ABS | M.ESTIMATOR_POS_VERT_AGL)
 ESTIMATOR_NO_POSITION = M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_VERT | M.ESTIMATOR_POS_VERT_ABS
 MAX_CATCH_UP_STEPS = 5
-AUTOPILOTS = ("px4", "ardupilot")
+AUTOPILOTS = tuple(COMMANDERS)
 #: messages that carry the pose: telemetry noise is added to these
 POSE_MESSAGES = {M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ODOMETRY}
-#: ArduPilot reports EKF health in EKF_STATUS_REPORT; PX4 in ESTIMATOR_STATUS.
-ESTIMATOR_STREAM = {"px4": M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, "ardupilot": M.MAVLINK_MSG_ID_EKF_STATUS_REPORT}
 
 SIM_FCU_PARAMS = ParamSet(
     "simulated FCU",
@@ -464,12 +461,12 @@ class SimFcu:
         elif kind == "SET_MODE" and msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             cmd.set_mode(t, int(msg.custom_mode), self.dynamics.state)
         elif kind == "PARAM_REQUEST_READ":
-            self._send_param(_param_name(msg.param_id))
+            self._send_param(text_field(msg.param_id))
         elif kind == "PARAM_REQUEST_LIST":
             for name in cmd.params:
                 self._send_param(name)
         elif kind == "PARAM_SET":
-            name = _param_name(msg.param_id)
+            name = text_field(msg.param_id)
             if cmd.set_parameter(name, float(msg.param_value)) is not None:
                 self._send_param(name)
 
@@ -606,7 +603,7 @@ class SimFcu:
             flags = ESTIMATOR_GOOD if cmd.estimator_ok(t) else ESTIMATOR_NO_POSITION | M.EKF_UNINITIALIZED
             return M.MAVLink_ekf_status_report_message(flags, 0.1, 0.1, 0.1, 0.05, 0.0, 0.0)
         if msg_id == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
-            origin = getattr(cmd, "origin", None)
+            origin = cmd.origin
             if origin is None:
                 return None
             return M.MAVLink_gps_global_origin_message(int(round(origin[0] * 1e7)), int(round(origin[1] * 1e7)),
@@ -614,23 +611,14 @@ class SimFcu:
         if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             home = cmd.home if cmd.home is not None else np.array(self.config.start, dtype=float)
             h = enu_to_ned(home)
-            origin = getattr(cmd, "origin", None)
-            origin_amsl = origin[2] if origin is not None else cmd.config.origin_amsl
-            alt_mm = int(round((origin_amsl + float(home[2])) * 1000))
             lat = lon = 0
-            if origin is not None:
-                lat = int(round((origin[0] + math.degrees(float(home[1]) / EARTH_R)) * 1e7))
-                lon = int(round((origin[1] + math.degrees(float(home[0]) / EARTH_R / math.cos(math.radians(
-                    origin[0])))) * 1e7))
-            return M.MAVLink_home_position_message(lat, lon, alt_mm, *map(float, h), [1.0, 0.0, 0.0, 0.0], 0.0, 0.0,
-                                                   0.0, int(t * 1e6))
+            alt = cmd.config.origin_amsl + float(home[2])
+            if cmd.origin is not None:
+                lat_deg, lon_deg, alt = geodetic(cmd.origin, home)
+                lat, lon = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+            return M.MAVLink_home_position_message(lat, lon, int(round(alt * 1000)), *map(float, h),
+                                                   [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(t * 1e6))
         return None
-
-
-def _param_name(raw: Any) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.decode("utf-8", errors="replace")
-    return str(raw).rstrip("\x00").strip()
 
 
 # --- command line ---------------------------------------------------------------------------------
