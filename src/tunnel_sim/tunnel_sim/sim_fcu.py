@@ -5,7 +5,8 @@ Pixhawk over USB (paper Section 6) talks to this over UDP. Inside, the vehicle i
 in map ENU / base_link FLU (:mod:`.sim_fcu_dynamics`: the quadrotor of eq. (11)-(14) from
 tunnel_control when installed); outside, everything is NED/FRD, converted with
 :mod:`tunnel_mavlink_bridge.frames`, as PX4 would send it. The commander logic (modes, arming,
-offboard rules, failsafes) is :mod:`.sim_fcu_commander`.
+offboard rules, failsafes) is :mod:`.sim_fcu_commander`, on
+:mod:`.sim_fcu_commander_base`.
 
 Network behaviour (PX4's UDP MAVLink instance): bound to ``host:port``; until some peer speaks it
 sends to ``host:remote_port`` (PX4 SITL: port 14580, remote 14540, where MAVSDK/MAVROS listen),
