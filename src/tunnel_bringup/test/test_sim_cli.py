@@ -40,7 +40,11 @@ def test_sim_noise_reports_perceived_distance(tmp_path):
 
 
 def test_sim_lists():
-    assert "torus" in run_cli("sim", "--list-worlds").stdout
+    worlds = run_cli("sim", "--list-worlds").stdout
+    assert "torus" in worlds and "lab2" in worlds
+    from tunnel_sim.procedural import NAMED_WORLDS
+
+    assert all(f"\n{name} " in worlds for name in NAMED_WORLDS)
     assert "beta0" in run_cli("sim", "--list-params").stdout
 
 

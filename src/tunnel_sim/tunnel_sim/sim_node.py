@@ -103,7 +103,8 @@ class GraphFlightLog(FlightLog):
 
 
 BASE_PARAMS = ParamSet("sim_node", (
-    Param("world", "lab2", "world to fly: a-g, lab1-lab3 or a .ply/.pcd/.npy file"),
+    Param("world", "lab2", "world to fly: a-g, lab1-lab3, a procedural world (t_junction, duct, ...) or a "
+          ".ply/.pcd/.npy file"),
     Param("world_density", 60.0, "wall points per m^2 for scoring a mesh world", "1/m^2", greater_than=0.0),
     CAMERAS_PARAM,
     Param("camera_rate", 15.0, "frame rate of every simulated camera", "Hz", greater_than=0.0, at_most=60.0),

@@ -7,16 +7,19 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from tunnel_common.params import parse_assignments
 from tunnel_sim.run import FLIGHT_MODELS, SimRequest, run_sim, sim_param_set
 from tunnel_sim.worlds import SCENARIOS
 
-HELP = "fly a simulated tunnel (Table I scenario a-g, or a .ply/.pcd/.npy world) and write outputs"
+HELP = ("fly a simulated tunnel (Table I scenario a-g, a lab or procedural world, or a .ply/.pcd/.npy file) "
+        "and write outputs")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--world", "-w", help="scenario a-g (Table I) or a world file .ply/.pcd/.npy")
+    p.add_argument("--world", "-w", help="scenario a-g (Table I), lab1-lab3, a procedural world (t_junction, duct, "
+                   "chamber, ...: --list-worlds) or a world file .ply/.pcd/.npy")
     p.add_argument("--model", default="kinematic", choices=sorted(FLIGHT_MODELS),
                    help="vehicle model (default: kinematic, Section 4)")
     p.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
@@ -35,12 +38,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.list_worlds:
         from tunnel_sim.lab_worlds import LAB_TUNNELS
+        from tunnel_sim.procedural import NAMED_WORLDS
 
         for name, sc in SCENARIOS.items():
             params = ", ".join(f"{k}={v:.3g}" for k, v in sc.params.items())
             print(f"{name:5s} {sc.description:45s} Table I: {params}")
         for name, lab in LAB_TUNNELS.items():
             print(f"{name:5s} {lab.description}")
+        for name, spec in NAMED_WORLDS.items():
+            print(f"{name:15s} {_named_world_text(spec.family, spec.seed, spec.overrides)} (docs/worlds.md)")
         return 0
     if args.list_params:
         for prm in sim_param_set(args.model):
@@ -51,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.world:
         from tunnel_common.errors import InputError
 
-        raise InputError("--world is required (a-g or a .ply/.pcd/.npy file)")
+        raise InputError("--world is required (a-g, lab1-lab3, a procedural world or a .ply/.pcd/.npy file; "
+                         "see --list-worlds)")
     from tunnel_bringup.cli import repo_root
 
     out = args.out or repo_root() / "runs" / f"sim-{Path(args.world).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -65,3 +72,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"outputs in {out}")
     return 0 if not summary["collided"] else 1
+
+
+def _named_world_text(family: str, seed: int, o: dict[str, Any]) -> str:
+    """One line for a procedural world of NAMED_WORLDS, from its family and fixed overrides (no build)."""
+    what = {"junction": f"{o.get('kind', '')}-junction", "clutter": f"{o.get('items', 'clutter')} (clutter)",
+            "chamber": "drift into a chamber"}.get(family, family)
+    size = f"{o['width']:g} m wide" if "width" in o else ""
+    profile = {"arch": "arched", "rect": "rectangular"}.get(o.get("profile", ""), o.get("profile", ""))
+    return ", ".join(x for x in (f"procedural {what}", profile, size, f"seed {seed}") if x)
