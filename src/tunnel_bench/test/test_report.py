@@ -32,8 +32,9 @@ def test_header_names_the_machine_and_the_load():
     text = format_report(RUNS, MACHINE, START, END, ["kinematic", "perception_codec"])
     assert text.startswith("# Benchmarks\n")
     for fragment in ("Test CPU @ 2.0GHz", "4 logical, 2 physical", "8.0 GiB", "Test OS 1 (Linux 6.0)", "3.12.9",
-                     "0.61.0", "2027-01-15 08:00 UTC", "2027-01-15 08:01 UTC", "1.25 / 1.50 / 2.00",
-                     "2.50 / 1.75 / 2.00", "all 2: a full run"):
+                     "0.61.0", "2027-01-15 08:00:00 UTC", "2027-01-15 08:01:30 UTC", "1.25 / 1.50 / 2.00",
+                     "2.50 / 1.75 / 2.00", "A full run: all 2 benches.",
+                     "| benches run | kinematic, perception_codec |"):
         assert fragment in text, fragment
 
 
@@ -52,7 +53,7 @@ def test_results_grouped_by_bench_with_targets_beside_values():
 
 def test_a_partial_run_says_which_benches_did_not_run():
     text = format_report(RUNS, MACHINE, START, END, ["kinematic", "perception_codec", "graph", "control_step"])
-    assert "2 of 4: a partial run (not run: graph, control_step;" in text
+    assert "**A partial run**: 2 of 4 benches; not run: graph, control_step." in text
 
 
 def test_write_report_replaces_the_file(tmp_path):
@@ -78,7 +79,7 @@ def test_the_command_writes_the_report_of_the_benches_it_ran(tmp_path, monkeypat
     text = out.read_text()
     assert "## fast_one" in text and "## fast_two" in text and "## slow" not in text
     assert _rows(text, "fast_one")[1] == ["thing", "1.5 ms", "<= 2 ms", ""]
-    assert "2 of 3: a partial run (not run: slow;" in text
+    assert "**A partial run**: 2 of 3 benches; not run: slow." in text
     assert "thing" in capsys.readouterr().out  # the plain table still goes to stdout
 
 

@@ -56,7 +56,7 @@ class Moment:
         return cls(time.time(), (load[0], load[1], load[2]))
 
     def date(self) -> str:
-        return time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(self.utc))
+        return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(self.utc))
 
     def load_text(self) -> str:
         return " / ".join(f"{x:.2f}" for x in self.load) + " (1 / 5 / 15 min)"
@@ -122,11 +122,12 @@ def format_report(runs: list[BenchRun], machine: Machine, start: Moment, end: Mo
                   available: list[str]) -> str:
     """The whole docs/benchmarks.md."""
     ran = [r.name for r in runs]
-    if set(available) <= set(ran):
-        scope = f"all {len(available)}: a full run"
+    missing = [n for n in available if n not in ran]
+    if missing:
+        scope = (f"**A partial run**: {len(ran)} of {len(available)} benches; not run: {', '.join(missing)}. "
+                 "`./tunnelnav bench --markdown` runs them all.")
     else:
-        scope = (f"{len(ran)} of {len(available)}: a partial run (not run: "
-                 f"{', '.join(n for n in available if n not in ran)}; `./tunnelnav bench --markdown` runs them all)")
+        scope = f"A full run: all {len(available)} benches."
     cores = f"{machine.logical_cores} logical" + (
         f", {machine.physical_cores} physical" if machine.physical_cores else "")
     ram = f"{machine.ram_bytes / 2**30:.1f} GiB" if machine.ram_bytes else "unknown"
@@ -139,6 +140,8 @@ def format_report(runs: list[BenchRun], machine: Machine, start: Moment, end: Mo
         "function of `tunnel_bench` (never asserted by a test) on the machine below, and moves with its load: "
         "compare figures from the same machine and a similar load average.",
         "",
+        scope,
+        "",
         "| | |",
         "|---|---|",
         f"| CPU | {_cell(machine.cpu)} |",
@@ -149,7 +152,7 @@ def format_report(runs: list[BenchRun], machine: Machine, start: Moment, end: Mo
         f"| numba | {machine.numba} |",
         f"| started | {start.date()}, load average {start.load_text()} |",
         f"| finished | {end.date()}, load average {end.load_text()} |",
-        f"| benches run | {', '.join(ran) or 'none'} ({scope}) |",
+        f"| benches run | {', '.join(ran) or 'none'} |",
         "",
     ]
     for run in runs:

@@ -105,13 +105,13 @@ def tables() -> list[Table]:
         Table("mavlink_bridge_node", "mavlink_bridge_node", f"`ros2 run tunnel_mavlink_bridge mavlink_bridge_node`: "
               f"{ros} (`config/bridge.yaml`: the vehicle; `config/bridge_sim.yaml`: sim_fcu or PX4 SITL).",
               BRIDGE_PARAMS),
+        Table("sim_fcu", "sim_fcu", "`ros2 run tunnel_sim sim_fcu --param NAME=VALUE` (or its flags, "
+              "`sim_fcu --help`); on sim_node as `fcu.NAME`.", SIM_FCU_PARAMS),
         Table("sim_node", "sim_node", f"`ros2 run tunnel_sim sim_node` (simulation only): {ros}.",
               sim_node_params(["<name>"]),
               (Group("world, cameras, logging", SIM_NODE_BASE),
                Group("per camera (one set per name in `cameras`)", camera),
                Group("the simulated flight controller, as `fcu.<name>`", SIM_FCU_PARAMS, prefix="fcu."))),
-        Table("sim_fcu", "sim_fcu", "`ros2 run tunnel_sim sim_fcu --param NAME=VALUE` (or its flags, "
-              "`sim_fcu --help`); on sim_node as `fcu.NAME`.", SIM_FCU_PARAMS),
         Table("bag_recorder", "bag_recorder", f"`ros2 run tunnel_bringup bag_recorder`: {ros}.", RECORDER_PARAMS),
         Table("tunnelnav", "orchestrator (`tunnelnav:` section of a profile)",
               "the `tunnelnav:` section of `config/sim.yaml` / `config/vehicle.yaml`, or "
@@ -167,7 +167,9 @@ def format_value(value: Any) -> str:
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    """Text for a Markdown table cell: pipes escaped, and <...> outside code spans (HTML to a renderer)."""
+    parts = text.replace("|", "\\|").replace("\n", " ").split("`")
+    return "`".join(p if i % 2 else p.replace("<", "&lt;") for i, p in enumerate(parts))
 
 
 def _default(p: Param) -> str:
@@ -214,23 +216,28 @@ def render_parameters(all_tables: list[Table]) -> str:
         *(f"- [{t.title}](#{t.key})" for t in all_tables),
         "",
     ]
-    shown: dict[str, tuple[Param, str]] = {}  # name -> (spec, table key) of every parameter rendered so far
+    shown: dict[str, list[tuple[Param, str]]] = {}  # name -> (spec, table key) of every parameter rendered
+    order: list[str] = []  # table keys in the order rendered
+    titles = {t.key: t.title for t in all_tables}
     for t in all_tables:
         lines += [f'<a id="{t.key}"></a>', "", f"## {t.title}", "", t.how, ""]
         for g, params in _assign(t):
             bare = [dataclasses.replace(p, name=p.name[len(g.prefix):]) for p in params]
-            earlier = {shown[p.name][1] for p in bare if p.name in shown and shown[p.name][0] == p}
-            same = len(earlier) == 1 and all(p.name in shown and shown[p.name][0] == p for p in bare)
+            # a table that already showed every one of these parameters with the same spec
+            common = set(order)
+            for p in bare:
+                common &= {key for spec, key in shown.get(p.name, []) if spec == p}
             if g.label:
                 lines += [f"### {t.title}: {g.label}", ""]
-            if same:
-                ref = earlier.pop()
+            if common:
+                ref = next(k for k in order if k in common)
                 names = ", ".join(f"`{g.prefix}{p.name}`" for p in bare)
-                lines += [f"The {len(bare)} parameters of [{ref}](#{ref}), same defaults: {names}.", ""]
+                lines += [f"The {len(bare)} parameters of [{titles[ref]}](#{ref}), same defaults: {names}.", ""]
                 continue
             lines += [*param_rows(params), ""]
             for p in bare:
-                shown.setdefault(p.name, (p, t.key))
+                shown.setdefault(p.name, []).append((p, t.key))
+        order.append(t.key)
     return "\n".join(lines).rstrip() + "\n"
 
 
@@ -372,10 +379,18 @@ def endpoints_in_source(node: str, source: str) -> list[Endpoint]:
             topics = (consts[topic_expr.id],)
         else:
             expr = ast.unparse(topic_expr)
-            topics = DYNAMIC_TOPICS.get((node, expr), (re.sub(r"\{([^}]*)\}", r"<\1>", expr),))
+            topics = DYNAMIC_TOPICS.get((node, expr), (_placeholder(topic_expr),))
         qos = "" if qos_expr is None else QOS_NAMES.get(ast.unparse(qos_expr), "as offered")
         out += [Endpoint(node, kind, t, msg, qos) for t in topics]
     return out
+
+
+def _placeholder(expr: ast.expr) -> str:
+    """A topic expression shown with placeholders: f"/a/{name}" -> "/a/<name>", other code -> "<code>"."""
+    if isinstance(expr, ast.JoinedStr):
+        return "".join(v.value if isinstance(v, ast.Constant) else f"<{ast.unparse(v.value)}>"
+                       for v in expr.values if isinstance(v, ast.Constant | ast.FormattedValue))
+    return f"<{ast.unparse(expr)}>"
 
 
 def collect_endpoints() -> list[Endpoint]:
