@@ -292,7 +292,11 @@ TOPIC_MEANINGS: dict[str, str] = {
     "/perception/heartbeat": "the header of every cloud perception_node receives, sent on arrival: "
                              "control_node's \"clouds alive\"",
     "/perception/axis": "G1 in base_link at the cloud's stamp, x axis toward G2; only when valid",
-    "/perception/terminated": "true once the step-9 counter reached k (stays true)",
+    "/perception/terminated": "true once the step-9 counter reached k or an open space ends the mission (stays true)",
+    "/perception/junction": "the junction policy's state when it changes: tunnel, junction (M3 straight on), "
+                            "approach / turn (into the route's branch), open (an open space ends the mission)",
+    "/perception/route": "in: the routes of the next junctions, e.g. `left` or `straight right` (replaces the `route` "
+                         "parameter)",
     "/perception/debug/points": "candidate points (valid yellow, invalid red, adjusted orange), arrow G1 -> G2",
     "/perception/debug/sections": "section points with a UINT8 `section` field",
     "/navigation/goal": "G1 in map (placed with the pose at the cloud's stamp), x axis toward G2",

@@ -36,6 +36,7 @@ class Param:
     choices: tuple[Any, ...] | None = None
     length: int | None = None  # exact length of a list parameter
     min_length: int | None = None
+    strings: bool = False  # a list of strings even when the default list is empty
 
     @property
     def kind(self) -> str:
@@ -49,7 +50,7 @@ class Param:
         if isinstance(d, str):
             return "str"
         if isinstance(d, list | tuple):
-            if all(isinstance(x, str) for x in d) and d:
+            if self.strings or (d and all(isinstance(x, str) for x in d)):
                 return "str_list"
             return "float_list"
         raise TypeError(f"parameter {self.name}: unsupported default {d!r}")

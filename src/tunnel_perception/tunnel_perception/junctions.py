@@ -21,9 +21,9 @@ share the primitives here:
 :class:`RoutePolicy` adds the route: ``straight`` (the default at every junction), ``left`` or
 ``right`` for the next junctions, in order. A turn waits until the vehicle is abreast of the
 branch's centre (its wide points' mean position along the reference line, less ``turn_lead``
-radii), then slices along the branch direction (the sections' heading F is the horizontal
-direction from the reference line to the branch's wide points) until the vehicle flies along it;
-the branch is then the tunnel.
+radii) and the sections have swept past its mouth, then slices along the branch direction (the
+sections' heading F is the horizontal direction from the reference line to the branch's wide
+points) until the vehicle flies along it; the branch is then the tunnel.
 
 Sizes are in tunnel radii (rho, :mod:`tunnel_perception.sizing`), so a lab tunnel and a mine
 drift need no retuning.
@@ -51,7 +51,7 @@ JUNCTION_PARAMS = ParamSet(
         Param("junctions", True, "detect junctions and open spaces and follow the route through them (mode M3); "
               "false: the paper's algorithm, which may follow a branch"),
         Param("route", [], "what to do at the next junctions, in order: straight, left or right (empty: straight on at "
-              "every junction); /perception/route replaces it in flight"),
+              "every junction); /perception/route replaces it in flight", strings=True),
         Param("junction_gate", 1.8, "section points farther than this many tunnel radii from the axis line mark a "
               "junction", greater_than=1.0),
         Param("junction_fraction", 0.05, "share of a section's points beyond the gate that makes a junction",
@@ -154,7 +154,15 @@ class _Junction:
     start_s: float  # travel at entry
     narrow_since: float | None = None  # travel when the sections became narrow again
     open_since: float | None = None  # travel when the corridors lost their surrounding wall
-    openings: dict[str, np.ndarray] = field(default_factory=dict)  # side -> wide points' mean (map)
+    sums: dict[str, np.ndarray] = field(default_factory=dict)  # side -> sum of its wide points so far (map)
+    counts: dict[str, int] = field(default_factory=dict)
+    near: set[str] = field(default_factory=set)  # sides with wide points in this cycle's nearest section
+
+    @property
+    def openings(self) -> dict[str, np.ndarray]:
+        """Side -> the mean of every wide point seen on it in this junction (map): the sections
+        sweep across the branch's mouth, so this is its centre along the axis."""
+        return {k: self.sums[k] / self.counts[k] for k in self.sums}
 
 
 def _to_body(R: np.ndarray, t: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -284,6 +292,7 @@ class RoutePolicy:
             j = self.junction = _Junction(route, s)
         if j is None:
             return
+        j.near = set()
         if wide:
             j.narrow_since = None
             self._openings(sec, point, direction, gate)
@@ -300,22 +309,29 @@ class RoutePolicy:
             self._maybe_turn(j, rho)
 
     def _openings(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> None:
-        """The sides of the reference line with wide points, and those points' mean (map)."""
+        """The sides of the reference line with wide points: their running sum (map), and whether
+        the nearest section still shows them."""
         R, t = self._pose
+        j = self.junction
         wide = off_line_sq(sec.points, point, direction) > gate * gate
         if not np.any(wide):
             return
-        pts = sec.points[wide]
+        pts, labels = sec.points[wide], sec.labels[wide]
         left = unit(np.cross(R.T @ UP, direction))
         side = (pts - point) @ left
         for name, sel in (("left", side > 0), ("right", side < 0)):
-            if np.count_nonzero(sel) >= max(3, int(0.02 * len(sec.points))):
-                self.junction.openings[name] = R @ pts[sel].mean(axis=0) + t
+            n = int(np.count_nonzero(sel))
+            if n >= max(3, int(0.02 * len(sec.points))):
+                j.sums[name] = j.sums.get(name, np.zeros(3)) + R @ pts[sel].sum(axis=0) + n * t
+                j.counts[name] = j.counts.get(name, 0) + n
+                if np.any(labels[sel] == 0):
+                    j.near.add(name)
 
     def _maybe_turn(self, j: _Junction, rho: float) -> None:
-        """Turn once the vehicle is abreast of the branch's centre (less the lead)."""
+        """Turn once the sections have swept past the branch's mouth (the nearest one no longer cuts
+        it: its centre is known) and the vehicle is abreast of that centre (less the lead)."""
         centre = j.openings.get(j.route)
-        if centre is None:
+        if centre is None or j.route in j.near:
             return
         t = self._pose[1]
         ref_point, ref_dir = self.reference

@@ -1,0 +1,166 @@
+"""The route policy (mode M3) and the sizing on synthetic walls: a straight pipe, a T junction (branch
+to the left), a chamber; the vehicle at the origin of map = base_link, flying +x."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tunnel_perception.junctions import RoutePolicy, angular_coverage, is_junction
+from tunnel_perception.sections import extract_sections
+from tunnel_perception.sizing import SectionSizer, section_radius
+
+RNG = np.random.default_rng(3)
+D = np.array([1.25, 1.5, 1.75])
+EYE = np.eye(3)
+
+
+def pipe(x0: float, x1: float, radius: float = 1.0, n: int = 20000) -> np.ndarray:
+    x = RNG.uniform(x0, x1, n)
+    a = RNG.uniform(0, 2 * math.pi, n)
+    return np.stack([x, radius * np.cos(a), radius * np.sin(a)], axis=1)
+
+
+def t_junction(centre_x: float, radius: float = 1.0) -> np.ndarray:
+    """A pipe along x whose left wall opens at centre_x into a square branch along +y (floor, roof,
+    the two side walls of the branch out to y = 6)."""
+    main = pipe(-2.0, 8.0, radius)
+    gap = (main[:, 1] > 0.3) & (np.abs(main[:, 0] - centre_x) < radius)
+    main = main[~gap]
+    n = 6000
+    y = RNG.uniform(radius * 0.3, 6.0, n)
+    side = RNG.uniform(-radius, radius, n)
+    floor = np.stack([centre_x + side, y, np.full(n, -radius)], axis=1)
+    roof = np.stack([centre_x + side, y, np.full(n, radius)], axis=1)
+    walls = np.stack([centre_x + np.sign(side) * radius, y, RNG.uniform(-radius, radius, n)], axis=1)
+    return np.vstack([main, floor, roof, walls])
+
+
+X = np.array([1.0, 0.0, 0.0])
+
+
+def sections(points: np.ndarray, c: np.ndarray, F: np.ndarray = X):
+    sec = extract_sections(points - c, np.zeros(3), F, D, 0.1, 8.0)
+    g = sec.centroids.copy()
+    g[sec.counts < 5] = np.nan
+    return sec, g
+
+
+def policy(**params) -> RoutePolicy:
+    p = RoutePolicy(params)
+    p.begin(EYE, np.zeros(3), 0.0, 1.0)
+    p.seed(EYE, np.zeros(3), np.array([1.0, 0.0, 0.0]))
+    return p
+
+
+def fly(p: RoutePolicy, world: np.ndarray, xs) -> list[tuple[float, str, np.ndarray]]:
+    """Cycles with the vehicle at (x, 0, 0), poses = translations; (x, mode, selected centroids)."""
+    out = []
+    for x in xs:
+        c = np.array([x, 0.0, 0.0])
+        F = p.begin(EYE, c, x, 1.0)
+        sec, g = sections(world, c, np.array([1.0, 0.0, 0.0]) if F is None else F)
+        chosen = p.select(sec, g, 5)
+        valid = chosen[np.isfinite(chosen[:, 0])]
+        if len(valid) >= 2:
+            p.accept(valid[0], valid[-1])
+        out.append((x, p.state.mode, chosen))
+    return out
+
+
+def test_coverage_and_radius_of_a_pipe_and_of_a_floor():
+    ring = pipe(1.4, 1.6)
+    assert angular_coverage(ring, np.zeros(3), np.array([1.0, 0.0, 0.0])) == 1.0
+    floor = ring[ring[:, 2] < -0.9]
+    assert angular_coverage(floor, np.zeros(3), np.array([1.0, 0.0, 0.0])) <= 0.34
+    sec, _ = sections(pipe(-2, 8, radius=2.5), np.zeros(3))
+    assert section_radius(sec.points, sec.labels, 5) == pytest.approx(2.5, abs=0.05)
+
+
+def test_a_straight_pipe_is_no_junction_and_its_centroids_are_kept():
+    p = policy()
+    world = pipe(-2.0, 10.0)
+    assert all(mode == "tunnel" for _, mode, _ in fly(p, world, np.arange(0.0, 4.0, 0.2)))
+    sec, g = sections(world, np.zeros(3))
+    np.testing.assert_array_equal(p.select(sec, g, 5), g)
+    assert p.state.junctions == 0 and p.ended is None
+
+
+def test_a_t_junction_is_passed_straight_on_by_default():
+    world = t_junction(centre_x=4.0)
+    p = policy()
+    runs = fly(p, world, np.arange(0.0, 7.0, 0.1))
+    modes = [m for _, m, _ in runs]
+    assert "junction" in modes and modes[-1] == "tunnel"  # met, then left behind
+    assert p.state.junctions == 1 and p.ended is None
+    for x, mode, chosen in runs:
+        if mode == "junction":
+            assert np.all(np.abs(chosen[:, 1]) < 0.3), (x, chosen)  # on the axis, not pulled into the branch
+    sec, g = sections(world, np.array([2.5, 0.0, 0.0]))
+    assert is_junction(sec, np.zeros(3), np.array([1.0, 0.0, 0.0]), 1.8, 0.05)
+    assert np.nanmax(g[:, 1]) > 0.3  # the paper's centroids would be pulled into the branch
+
+
+def test_told_left_it_turns_into_the_branch_once_abreast_of_it():
+    world = t_junction(centre_x=4.0)
+    p = policy(route=["left"])
+    turned = None
+    for x in np.arange(0.0, 4.6, 0.1):
+        fly(p, world, [x])
+        if p.state.mode == "turn":
+            turned = x
+            break
+    assert turned is not None and 3.5 <= turned <= 4.3, turned  # abreast of the branch at x = 4
+    branch = p.state.branch
+    assert branch is not None and branch[1] > 0.95  # +y: the branch's direction
+    # from the branch's mouth the sections are cut along the branch and their centroids lie in it
+    c = np.array([turned, 0.0, 0.0])
+    F = p.begin(EYE, c, turned, 1.0)
+    np.testing.assert_allclose(F, [0.0, 1.0, 0.0], atol=0.1)
+    _, g = sections(world, c, F)
+    g = g + c  # sections() works relative to the vehicle
+    assert np.all(np.abs(g[:, 0] - 4.0) < 0.4) and np.all(g[:, 1] > 1.0)
+    for x in np.arange(turned, turned + 1.0, 0.1):  # flying along the branch: it is the tunnel now
+        c = np.array([turned, x - turned, 0.0])
+        p.begin(EYE, c, x, 1.0)
+        _, g = sections(world, c, branch)
+        p.accept(g[0], g[-1])
+    assert p.state.mode == "tunnel" and p.reference[1][1] > 0.95
+
+
+def test_an_open_space_ends_the_mission():
+    """A pipe that opens into a 20 m chamber: floor only around the axis line."""
+    n = 40000
+    floor = np.stack([RNG.uniform(3.0, 23.0, n), RNG.uniform(-10.0, 10.0, n), np.full(n, -1.0)], axis=1)
+    world = np.vstack([pipe(-2.0, 3.0), floor])
+    p = policy()
+    ended_at = next((x for x, _, _ in fly(p, world, np.arange(0.0, 12.0, 0.2)) if p.ended), None)
+    assert p.ended and "open space" in p.ended and p.state.mode == "open"
+    assert ended_at < 3.0 + (8.0 + 1.0) * 1.0  # within the junction's length limit
+
+
+def test_routes_are_validated_and_replaced():
+    p = policy()
+    p.set_route(["Left", "straight"])
+    assert p.queue == ["left", "straight"]
+    with pytest.raises(ValueError, match="route 'back'"):
+        p.set_route(["back"])
+
+
+def test_the_sizer_scales_with_the_radius_only_when_asked():
+    base = np.array([1.25, 1.5, 1.75])
+    fixed = SectionSizer({}, base, 5.0)
+    sec, _ = sections(pipe(-2, 8, radius=2.5), np.zeros(3))
+    for t in range(5):
+        fixed.update(sec.points, sec.labels, 5, float(t))
+    assert fixed.radius == pytest.approx(2.5, abs=0.05) and fixed.settled
+    np.testing.assert_array_equal(fixed.geometry().distances, base)
+    auto = SectionSizer({"section_sizing": "auto"}, base, 5.0)
+    auto.update(sec.points, sec.labels, 5, 0.0)
+    geo = auto.geometry()
+    assert geo.distances[0] > base[0] and geo.max_range >= 5.0
+    held = SectionSizer({}, base, 5.0)
+    held.update(sec.points, sec.labels, 5, 0.0, hold=True)
+    assert held.radius is None
