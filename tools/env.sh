@@ -13,4 +13,15 @@ export TUNNELNAV_ROOT=$_tn_top
 # Large clouds through shared memory, UDP on loopback only: see config/fastdds.xml.
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_tn_top/config/fastdds.xml}
 export MPLBACKEND=Agg
-unset _tn_top
+# numba's cache (tools/precompile_kernels.py fills it at set-up) is __pycache__ beside the kernels'
+# sources; numba falls back to ~/.cache/numba where the checkout is read-only, and cannot import a
+# kernel at all where that is not writable either: then a folder of /tmp (compiled there once).
+_tn_cache=$_tn_top/src/tunnel_perception/tunnel_perception/__pycache__
+[ -e "$_tn_cache" ] || _tn_cache=${_tn_cache%/__pycache__}  # numba creates it
+if [ -z "${NUMBA_CACHE_DIR:-}" ] && [ ! -w "$_tn_cache" ]; then
+    _tn_cache=${XDG_CACHE_HOME:-${HOME:-/nonexistent}/.cache}/numba
+    if ! { mkdir -p "$_tn_cache" 2>/dev/null && [ -w "$_tn_cache" ]; }; then
+        export NUMBA_CACHE_DIR=${TMPDIR:-/tmp}/tunnelnav-numba-$(id -u)
+    fi
+fi
+unset _tn_top _tn_cache

@@ -4,7 +4,13 @@
 #   1. apt-installs the Debian libraries the Python wheels need (libusb-1.0-0 for Open3D);
 #   2. creates .venv with Python 3.12 (ROS 2 Jazzy wheels exist for CPython 3.12 only);
 #   3. installs requirements.lock into it (skipped when the lock is unchanged);
-#   4. colcon-builds src/ into install/ (skipped when no package manifest changed).
+#   4. colcon-builds src/ into install/ (skipped when no package manifest changed);
+#   5. compiles the numba kernels into numba's cache (tools/precompile_kernels.py; skipped when no
+#      kernel source, numba or the CPU changed and the cache files are there), so that no node,
+#      `tunnelnav sim` or test pays ~1 min of compilation at its start.
+#
+# Each step that takes a while says what it does and how long it took, also under TUNNELNAV_QUIET
+# (./tunnelnav), which only silences the final "ready".
 #
 # TUNNELNAV_SYSTEM_ROS=1 (the Docker image) uses the ROS 2 of /opt/ros/jazzy instead of
 # the ros-* wheels: the venv then sees the system site-packages (PEP 668) and every
@@ -19,6 +25,11 @@ log=$venv/setup.log
 
 die() { echo "tunnelnav setup: $*" >&2; exit 1; }
 say() { [ -n "${TUNNELNAV_QUIET:-}" ] || echo "tunnelnav setup: $*"; }
+# A step that takes a while: `begin WHAT` says "WHAT...", `took WHAT` says "WHAT in N s" (always).
+_t0=0
+_now_ms() { local t=${EPOCHREALTIME//[.,]/}; echo $((t / 1000)); }
+begin() { echo "tunnelnav setup: $*..."; _t0=$(_now_ms); }
+took() { local ms=$(($(_now_ms) - _t0)); echo "tunnelnav setup: $* in $((ms / 1000)).$(((ms % 1000) / 100)) s"; }
 
 find_python() {
     if [ -n "${PYTHON:-}" ]; then echo "$PYTHON"; return; fi
@@ -36,9 +47,10 @@ apt_install_missing() {
     ((${#missing[@]})) || return 0
     command -v apt-get >/dev/null || die "missing Debian packages ${missing[*]} and no apt-get to install them"
     [ "$(id -u)" = 0 ] || die "missing Debian packages ${missing[*]}: run 'sudo apt-get install ${missing[*]}' once"
-    say "apt-get install ${missing[*]}"
+    begin "apt-get install ${missing[*]}"
     { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"; } \
         >/tmp/tunnelnav-apt.log 2>&1 || die "apt-get install ${missing[*]} failed (is the Debian mirror reachable?); see /tmp/tunnelnav-apt.log"
+    took "installed ${missing[*]}"
 }
 
 [ "${1:-}" = "--print-requirements" ] || apt_install_missing libusb-1.0-0
@@ -62,13 +74,13 @@ fi
 
 if [ ! -x $venv/bin/python ]; then
     py=$(find_python) || die "Python 3.12 not found (looked for /root/.pyenv/versions/3.12.*/bin/python3.12 and python3.12 on PATH); install it or set PYTHON=/path/to/python3.12"
-    say "creating $venv with $py"
+    echo "tunnelnav setup: creating $venv with $py"
     "$py" -m venv "${venv_flags[@]}" $venv || die "could not create $venv with $py"
 fi
 
 want=$(cat $lock tools/setup.sh | sha256sum | cut -c1-16)${TUNNELNAV_SYSTEM_ROS:+-system-ros}
 if [ "$(cat $venv/.lock-installed 2>/dev/null)" != "$want" ]; then
-    say "installing pinned Python packages from $lock (log: $log)"
+    begin "installing the pinned Python packages of $lock (minutes on a first run; log: $log)"
     grep -v -E "$lock_filter" $lock | grep -v '^#' > $venv/requirements.txt
     if ! { $venv/bin/python -m pip install -q --disable-pip-version-check --upgrade "pip<26" \
            && $venv/bin/python -m pip install -q --disable-pip-version-check -r $venv/requirements.txt; } >$log 2>&1; then
@@ -76,13 +88,14 @@ if [ "$(cat $venv/.lock-installed 2>/dev/null)" != "$want" ]; then
         die "pip could not install $lock (is the PyPI registry reachable?); full log in $log"
     fi
     echo "$want" > $venv/.lock-installed
+    took "Python packages installed"
 fi
 
 # Rebuild when a package manifest changed; Python sources are symlinked (--symlink-install).
 manifests=$(find src -maxdepth 3 \( -name package.xml -o -name setup.py -o -name setup.cfg -o -path '*/resource/*' \) -type f | sort)
 want_build=$( { echo "$manifests"; cat $manifests colcon.meta; } | sha256sum | cut -c1-16)
 if [ "$(cat install/.build-stamp 2>/dev/null)" != "$want_build" ]; then
-    say "colcon build (log: log/latest_build)"
+    begin "colcon build of src/ (log: log/latest_build)"
     # shellcheck disable=SC1091
     [ -z "${TUNNELNAV_SYSTEM_ROS:-}" ] || { set +u; source /opt/ros/jazzy/setup.bash; set -u; }
     rm -rf build install
@@ -92,5 +105,12 @@ if [ "$(cat install/.build-stamp 2>/dev/null)" != "$want_build" ]; then
         die "colcon build failed; full output in /tmp/tunnelnav-colcon.log"
     fi
     echo "$want_build" > install/.build-stamp
+    took "colcon build done"
 fi
+
+# The numba kernels, compiled once per change into numba's cache (__pycache__ beside their sources);
+# the script keeps its own stamp (install/.kernels-stamp) and prints its steps and their times.
+# shellcheck disable=SC1091
+( source tools/env.sh && python tools/precompile_kernels.py --stamp install/.kernels-stamp ) \
+    || die "compiling the numba kernels failed (see above); rerun tools/setup.sh after fixing it"
 say "ready"

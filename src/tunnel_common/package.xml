@@ -6,7 +6,7 @@
   <description>
     What every TunnelNav package shares: the error family, parameter sets and their validation,
     rotation and frame geometry, throttled warnings, and the node support (QoS profiles, parameter
-    declaration, the status topic, main) that keeps the nodes thin.
+    declaration, the status topic, main) that keeps the nodes thin, and the commands' progress lines.
   </description>
   <maintainer email="dev@tunnelnav.org">TunnelNav developers</maintainer>
   <license>Apache-2.0</license>
@@ -16,6 +16,7 @@
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

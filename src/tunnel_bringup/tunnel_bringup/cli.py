@@ -5,6 +5,10 @@ the runtime packages never import it) providing ``HELP``, ``add_arguments(parser
 
 Bad input (unreadable files, impossible parameters, wrong usage) prints one line on stderr and
 exits with status 2, never a traceback.
+
+Building the parser imports every command module, so a command module imports its heavy
+libraries (the simulator, numba's kernels) inside ``run``, and reads option choices from them
+through :class:`LazyChoices`: ``tunnelnav demo`` starts talking within a second.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import argparse
 import importlib
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from tunnel_common.allocator import keep_large_blocks_in_the_heap
@@ -21,6 +26,24 @@ from tunnel_common.errors import InputError
 #: Sub-commands and their modules, in the order ``tunnelnav --help`` lists them.
 COMMANDS = {name: f"tunnel_bringup.commands.{name}" for name in ("demo", "sim", "perceive", "replay", "fly")} | {
     "bench": "tunnel_bench.command"}
+
+
+class LazyChoices:
+    """argparse ``choices`` read from ``module.attribute`` (names: its keys or items) when first
+    needed: when that option is parsed or its help printed, not when the parser is built. Give the
+    option a ``metavar`` (argparse formats the choices of an option without one when it is added)."""
+
+    def __init__(self, module: str, attribute: str):
+        self.module, self.attribute = module, attribute
+
+    def _names(self) -> list[str]:
+        return sorted(getattr(importlib.import_module(self.module), self.attribute))
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
 
 
 class OneLineParser(argparse.ArgumentParser):

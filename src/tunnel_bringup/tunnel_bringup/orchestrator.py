@@ -4,6 +4,13 @@ supervises the nodes and shuts everything down in order (landing first if airbor
 
     ros2 run tunnel_bringup orchestrator --config config/sim.yaml [--run-dir DIR] [--param NODE.NAME=VALUE]
 
+Its console says what it is waiting for: the nodes it starts, the lines of the nodes' progress
+loggers (``[<node>.progress]`` in their logs: perception_node loading its compiled kernels,
+sim_node loading the world or writing its plots; :mod:`tunnel_common.progress`), the mission's
+phases, and after ``QUIET_NOTE_S`` without a line, what it is still waiting for (nodes that have
+not joined the graph or not published a status yet, the preflight checks, the disarm, a node that
+is slow to stop).
+
 No launch files, no tf2: static camera transforms are node parameters. Exit status: 0 mission
 flown and landed; 1 flown but with a failsafe landing; 2 bad configuration (a node refused its
 parameters); 3 a node died (the run ended after its policy: stop, or a failsafe / land landing);
@@ -16,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import signal
 import sys
 import time
@@ -27,9 +35,17 @@ from typing import Any
 from tunnel_bringup.processes import Child, describe_exit, node_command
 from tunnel_bringup.profile import NODE_TABLE, START_ORDER, Profile, load_profile, write_params_file
 from tunnel_common.errors import InputError
+from tunnel_common.progress import PROGRESS_LOGGER
 
 AIRBORNE = ("TAKEOFF", "AUTONOMOUS", "TERMINATING", "HOLD", "LANDING", "FAILSAFE_HOLD", "FAILSAFE_LAND")
 EXIT_OK, EXIT_DEGRADED, EXIT_CONFIG, EXIT_NODE_DIED, EXIT_TIMEOUT, EXIT_FCU, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 5, 130
+#: Nodes that publish ``/<node>/status`` once built: until then they are still starting.
+STATUS_NODES = ("perception_node", "navigation_node", "control_node", "mavlink_bridge_node", "sim_node")
+#: A line of a node's progress logger in its log (rcutils' default output format).
+PROGRESS_LINE = re.compile(rf"^\[(?P<level>[A-Z]+)\] \[[0-9.]+\] \[(?P<node>[\w.]+?)\.{PROGRESS_LOGGER}\]: "
+                           r"(?P<text>.*)$")
+#: Seconds without a line after which the orchestrator says what it is still waiting for.
+QUIET_NOTE_S = 10.0
 
 
 @dataclass
@@ -75,7 +91,7 @@ class Monitor:
         self.node.create_subscription(String, "/control/mission_state", self._on_mission, LATCHED_QOS)
         self.node.create_subscription(DiagnosticStatus, "/vehicle/state", self._on_vehicle, LATCHED_QOS)
         self.node.create_subscription(Float64, "/sim/clearance", self._on_clearance, COMMAND_QOS)
-        for name in ("perception_node", "navigation_node", "control_node", "mavlink_bridge_node", "sim_node"):
+        for name in STATUS_NODES:
             self.node.create_subscription(DiagnosticStatus, f"/{name}/status",
                                           lambda m, n=name: self._on_status(n, m), COMMAND_QOS)
         self.clients = {name: self.node.create_client(Trigger, name) for name in ("/control/land", "/vehicle/land")}
@@ -137,13 +153,45 @@ class Orchestrator:
         self.profile = profile
         self.run_dir = run_dir
         self.bag_dir = bag_dir
-        self.say = say
+        self._print = say
+        self._said_at = time.monotonic()  # the last line said (for the notes after QUIET_NOTE_S)
         self.children: dict[str, Child] = {}
         self.log = MissionLog()
         self.stop_reason = ""
         self.died: list[str] = []  # every node death, in order
         self.landing_expected_since: float | None = None  # a death whose policy lands the vehicle
         self._signal: int | None = None
+
+    # --- the console ----------------------------------------------------------------------
+    def say(self, text: str) -> None:
+        self._print(text)
+        self._said_at = time.monotonic()
+
+    def _relay(self, t0: float) -> None:
+        """Say the new lines of the nodes' progress loggers."""
+        for child in self.children.values():
+            for line in child.new_lines():
+                m = PROGRESS_LINE.match(line)
+                if m:
+                    level = "" if m["level"] == "INFO" else f"{m['level'].lower()}: "
+                    self.say(f"[{time.monotonic() - t0:6.1f} s] {m['node'].rsplit('.', 1)[-1]}: {level}{m['text']}")
+
+    def _note_if_quiet(self, t0: float, waiting_for: Callable[[], str]) -> None:
+        """Relay, then after QUIET_NOTE_S without a line say what the run is waiting for."""
+        self._relay(t0)
+        now = time.monotonic()
+        if now - self._said_at >= QUIET_NOTE_S:
+            self.say(f"[{now - t0:6.1f} s] waiting for {waiting_for()}")
+
+    def _starting(self) -> list[str]:
+        """Nodes in the run that have not published a status yet (still building themselves)."""
+        return [n for n in self.children if n in STATUS_NODES and n not in self.log.statuses]
+
+    def _preflight_wait(self) -> str:
+        starting = self._starting()
+        if starting:
+            return f"{', '.join(starting)} to finish starting (no status yet)"
+        return f"the preflight checks of control_node (camera clouds, pose, FCU link: {self.log.link})"
 
     # --- set-up ---------------------------------------------------------------------------
     def prepare(self) -> Path:
@@ -169,6 +217,8 @@ class Orchestrator:
     def run(self) -> int:
         self.prepare()
         t0 = time.monotonic()
+        self.say(f"[{0.0:6.1f} s] starting {len(self.children)} nodes: {', '.join(self.children)} "
+                 f"(their logs: {self.run_dir / 'logs'})")
         old = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         monitor = Monitor(self.log, self.say, t0)
         try:
@@ -210,6 +260,8 @@ class Orchestrator:
             if set(self.children) <= monitor.node_names():
                 return None
             monitor.spin(0.1)
+            self._note_if_quiet(t0, lambda: ", ".join(sorted(set(self.children) - monitor.node_names()))
+                                + " to join the ROS graph")
         missing = sorted(set(self.children) - monitor.node_names())
         self.stop_reason = f"nodes not in the graph after {self.profile.settings['ready_timeout']:g} s: {missing}"
         self.say(self.stop_reason)
@@ -226,6 +278,12 @@ class Orchestrator:
                 for child in self.children.values():
                     child.sample_memory()
                 next_sample = now + 1.0
+            if self.log.state in ("unknown", "PREFLIGHT"):
+                self._note_if_quiet(t0, self._preflight_wait)
+            elif landed_at is not None:
+                self._note_if_quiet(t0, lambda: f"the disarm (at most landed_grace = {s['landed_grace']:g} s)")
+            else:
+                self._relay(t0)
             if self._signal is not None:
                 self.stop_reason = f"{signal.Signals(self._signal).name} received"
                 self.say(f"[{now - t0:6.1f} s] {self.stop_reason}: landing first" if self._airborne() else
@@ -319,8 +377,13 @@ class Orchestrator:
             deadline = time.monotonic() + self.profile.settings["land_timeout"]
             while self._airborne() and time.monotonic() < deadline:
                 monitor.spin(0.1)
-        for child in reversed(list(self.children.values())):
-            child.stop()
+                self._note_if_quiet(t0, lambda: "the landing")
+        running = [c for c in reversed(list(self.children.values())) if c.alive]
+        if running:
+            self.say(f"[{time.monotonic() - t0:6.1f} s] stopping the nodes: {', '.join(c.name for c in running)}")
+        for child in running:
+            child.stop(while_waiting=lambda _waited, c=child: self._note_if_quiet(t0, lambda: f"{c.name} to stop"))
+        self._relay(t0)
         self.say(f"[{time.monotonic() - t0:6.1f} s] all nodes stopped")
 
     def _summarise(self, t0: float) -> None:

@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -54,6 +55,7 @@ class Child:
     exit_code: int | None = None
     peak_rss_mb: float = 0.0  # largest resident set size seen (sample_memory)
     log_file: object = field(default=None, repr=False)
+    log_read: int = 0  # bytes of the log already returned by new_lines()
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -98,14 +100,38 @@ class Child:
             return ""
         return lines[-1] if lines else ""
 
-    def stop(self, timeout: float = 10.0) -> int | None:
-        """SIGINT (the node shuts down cleanly), SIGKILL after ``timeout``."""
+    def new_lines(self) -> list[str]:
+        """The complete lines the node wrote to its log since the last call."""
+        try:
+            if self.log_path.stat().st_size <= self.log_read:
+                return []
+            with open(self.log_path, "rb") as f:
+                f.seek(self.log_read)
+                data = f.read()
+        except OSError:
+            return []
+        end = data.rfind(b"\n") + 1  # a line still being written waits for the next call
+        self.log_read += end
+        return data[:end].decode(errors="replace").splitlines()
+
+    def stop(self, timeout: float = 10.0, while_waiting: Callable[[float], None] | None = None) -> int | None:
+        """SIGINT (the node shuts down cleanly), SIGKILL after ``timeout``. ``while_waiting(seconds
+        waited)`` is called about every 0.1 s until the node has exited."""
         if self.proc is None:
             return None
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGINT)
+            t0 = time.monotonic()
             try:
-                self.proc.wait(timeout)
+                while True:
+                    try:
+                        self.proc.wait(0.1)
+                        break
+                    except subprocess.TimeoutExpired:
+                        if time.monotonic() - t0 >= timeout:
+                            raise
+                        if while_waiting is not None:
+                            while_waiting(time.monotonic() - t0)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)

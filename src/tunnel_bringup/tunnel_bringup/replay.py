@@ -56,7 +56,9 @@ from tunnel_bringup.bag_io import (
 from tunnel_bringup.replay_splice import open_indexed, spliced_replay
 from tunnel_common.errors import InputError, ParameterError
 from tunnel_common.params import ParamSet
+from tunnel_common.progress import quiet, terminal_say
 from tunnel_navigation.core import NavigationCore
+from tunnel_perception import kernels
 from tunnel_perception.core import PerceptionCore, PerceptionOutput, axis_direction
 from tunnel_perception.pipeline import AxisResult
 from tunnel_perception.pointcloud2 import CloudFormatError, cloud_from_cdr, decode_view
@@ -537,11 +539,19 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
     """Replay ``bag`` into ``out`` (default :func:`default_output`); see the module docstring.
     ``copy_inputs`` False writes only the replay's topics. Raises InputError for bad parameters
     or an unusable bag before anything is written. A sound MCAP bag replayed into MCAP takes the
-    fast path of :mod:`tunnel_bringup.replay_splice`; any other input goes through rosbags."""
+    fast path of :mod:`tunnel_bringup.replay_splice`; any other input goes through rosbags.
+    ``progress`` on a terminal: what it is doing before the bar starts (opening the bag, which
+    scans a damaged one; loading the compiled kernels) and the bar."""
     bag = Path(bag)
     out_path = Path(out) if out is not None else default_output(bag)
     plugin = storage_plugin(storage)
+    say = (progress and terminal_say("tunnelnav replay")) or quiet
+    say(f"opening {bag}...")
+    t_open = time.perf_counter()
     with BagSource(bag) as source:
+        count = f"{source.message_count} messages" if source.message_count is not None else "messages uncounted"
+        say(f"{source.storage or 'bag'} with {count} on {len(source.topics)} topics, opened in "
+            f"{time.perf_counter() - t_open:.1f} s")
         clouds = source.topics_of_type(CLOUD_TYPE)
         file_params = read_params_file(source.params_file) if source.params_file else None
         candidates = [t for t in clouds if t not in OUTPUT_TOPICS and not t.startswith(RECORDED_PREFIX)]
@@ -560,6 +570,7 @@ def replay_bag(bag: str | Path, out: str | Path | None = None, params: Mapping[s
                                 has_pose=POSE_TOPIC in source.topics, recording_interrupted=source.interrupted)
         if not summary.has_pose:
             warn(f"the bag has no {POSE_TOPIC}: perception only (no /navigation/goal, no heading from the velocity)")
+        kernels.warm_up(say=say)  # PerceptionCore would, silently
         engine = ReplayEngine(settings, warn)
         summary.stats = engine.stats
         mcaps = open_indexed(source.storage_files) if storage == "mcap" and source.sound else None

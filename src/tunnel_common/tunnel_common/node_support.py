@@ -26,6 +26,7 @@ from rclpy.qos import (
 from tunnel_common.allocator import keep_large_blocks_in_the_heap
 from tunnel_common.errors import InputError
 from tunnel_common.params import ParamSet
+from tunnel_common.progress import PROGRESS_LOGGER
 
 #: Sensor streams: best effort, keep the newest few (depth 1-5, never a backlog).
 SENSOR_QOS = QoSProfile(
@@ -68,6 +69,12 @@ def declare_parameters(node: Node, pset: ParamSet) -> dict[str, Any]:
         value = node.declare_parameter(p.name, default, descriptor).value
         raw[p.name] = value
     return pset.validate(raw)
+
+
+def progress_logger(node: Node) -> Any:
+    """The node's logger of its long steps, ``<node>.progress``: the orchestrator shows its lines
+    (:mod:`tunnel_common.progress`)."""
+    return node.get_logger().get_child(PROGRESS_LOGGER)
 
 
 class StatusPublisher:

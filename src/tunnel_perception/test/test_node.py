@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import subprocess
 import threading
 import time
@@ -281,3 +282,22 @@ def test_bad_parameters_refuse_to_start_with_one_line(param, value, words):
     assert proc.returncode == 2, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and words in lines[0] and lines[0].startswith("perception_node:"), proc.stderr
+
+
+def test_the_node_says_it_loads_the_compiled_kernels_and_how_long_it_took(tmp_path):
+    """On its progress logger (the orchestrator relays it): the line before the kernels load, then
+    the time, or how many had to be compiled (a cold numba cache)."""
+    if not EXE.exists():
+        pytest.skip(f"{EXE} not built: run make setup")
+    log = tmp_path / "perception_node.log"
+    with open(log, "w") as out:
+        proc = subprocess.Popen([str(EXE)], stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
+    try:
+        assert wait_for(lambda: "robust pipeline at" in log.read_text(), 600), log.read_text()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    lines = [ln for ln in log.read_text().splitlines() if "[perception_node.progress]" in ln]
+    assert lines[0].endswith("[perception_node.progress]: loading the compiled kernels...")
+    assert re.search(r"\]: (compiled kernels loaded in \d+\.\d s|\d+ kernel signatures compiled in \d+\.\d s)",
+                     lines[1]), lines

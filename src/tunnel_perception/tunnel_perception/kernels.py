@@ -25,14 +25,16 @@ the table (load above one half) and returns where it stopped; the caller grows t
 (:func:`rehash`) and calls again from there.
 
 Compilation: ``cache=True`` keeps the machine code in ``__pycache__`` beside this module, so
-only the first process on a machine compiles (a few seconds); :func:`warm_up` (called when an
-``AxisEstimator`` is built) runs every kernel once on tiny inputs of the types the pipeline
+only the first process after a change compiles (~40 s on one core): ``make setup`` does that
+ahead of time (``tools/precompile_kernels.py`` runs :func:`warm_up`). :func:`warm_up` (called
+when an ``AxisEstimator`` is built) runs every kernel once on tiny inputs of the types the pipeline
 passes, so no cycle ever pays JIT time.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -444,15 +446,31 @@ COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_
             nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs)
 
 
-def warm_up() -> float:
+def compile_counts() -> tuple[int, int]:
+    """(signatures compiled, signatures loaded from numba's cache) by this process so far, over
+    every kernel of the pipeline (eq. (10)'s included once it exists)."""
+    from tunnel_perception import sections
+
+    kernels = (*COMPILED, *((sections._KERNEL,) if sections._KERNEL is not None else ()))
+    return (sum(len(k.stats.cache_misses) for k in kernels), sum(len(k.stats.cache_hits) for k in kernels))
+
+
+def warm_up(say: Callable[[str], None] | None = None) -> float:
     """Run every kernel once on tiny inputs of the types the pipeline passes (PointCloud2 records
     read in place: float32, strided (padded points) or contiguous (point_step 12), read-only
     (a message's buffer) or writeable), so
     that they are compiled (or loaded from the cache) before the first cycle. Returns the
-    seconds the first call took (0 afterwards)."""
+    seconds the first call took (0 afterwards).
+
+    ``say`` (a node's or a command's progress line) hears, on the first call only, "loading the
+    compiled kernels..." and then how long it took, or how many had to be compiled because numba's
+    cache did not have them (a cold cache: ``make setup`` compiles them ahead of time,
+    ``tools/precompile_kernels.py``)."""
     global _WARM
     if _WARM is not None:
         return 0.0
+    if say is not None:
+        say("loading the compiled kernels...")
     t0 = time.perf_counter()
     rec = np.zeros((4, 4), dtype=np.float32)
     rec[:, :3] = [[0.1, 0.2, 0.3], [np.nan, 0, 0], [np.inf, 0, 0], [1.0, 1.0, 1.0]]
@@ -488,4 +506,9 @@ def warm_up() -> float:
     voxel_centroids(table[2], table[3], n, 10, np.zeros(3), 0.05, np.eye(3))
     rehash(*table, n, 32)
     _WARM = time.perf_counter() - t0
+    if say is not None:
+        compiled, loaded = compile_counts()
+        say(f"compiled kernels loaded in {_WARM:.1f} s" if not compiled else
+            f"{compiled} kernel signatures compiled in {_WARM:.1f} s ({loaded} loaded): numba's cache did not have "
+            "them (`make setup` compiles them ahead of time)")
     return _WARM

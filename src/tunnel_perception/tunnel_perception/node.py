@@ -5,6 +5,9 @@ merge by ``max_age``, frame handling, heading F, step 9's gating: see there). It
 ``<camera>.topic`` (sensor_msgs/PointCloud2, SENSOR_QOS) for every camera in the ``cameras``
 parameter, ``/vehicle/velocity``, ``/vehicle/pose`` and ``/control/mission_state``, feeds the core,
 and polls it when a cloud arrives (or when the core says the next token comes: a one-shot timer).
+At start-up it loads the compiled kernels (:func:`tunnel_perception.kernels.warm_up`) and says so
+on its progress logger ``perception_node.progress``, which the orchestrator shows: how long it took,
+or how many kernels numba had to compile (a cold cache: ``make setup`` compiles them ahead of time).
 
 The clouds are taken raw (their CDR bytes) and read in place (:func:`tunnel_perception.pointcloud2.cloud_from_cdr`):
 rclpy's deserialization would copy every cloud twice more (into a C message, then a Python one).
@@ -39,10 +42,12 @@ from tunnel_common.node_support import (
     LatencyStats,
     StatusPublisher,
     declare_parameters,
+    progress_logger,
     run_node,
 )
 from tunnel_common.params import Param, ParamSet
 from tunnel_common.throttle import WarningThrottle
+from tunnel_perception import kernels
 from tunnel_perception.core import CORE_PARAMS, PerceptionCore, PerceptionOutput
 from tunnel_perception.messages import axis_pose, candidate_markers, sections_cloud
 from tunnel_perception.pointcloud2 import CloudFormatError, cloud_from_cdr, decode_view
@@ -69,6 +74,7 @@ class PerceptionNode(Node):
         self.p = values
         self.mounts = mounts_from_parameters(values, names)
         self.warnings = WarningThrottle(self.get_logger().warning, values["warn_period"])
+        kernels.warm_up(say=progress_logger(self).info)  # the core's estimator would, silently
         self.core = PerceptionCore(values, self.mounts, warn=self.warnings.warn)
         self.latency = LatencyStats()
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,7 @@ import numpy as np
 from tunnel_common.errors import InputError
 from tunnel_common.geometry import angle_between, unit
 from tunnel_common.params import Param, ParamSet
+from tunnel_common.progress import Say, bar, quiet
 from tunnel_control.mission import NEAR_FLOOR
 from tunnel_navigation.law import MODE_COAST, MODE_M1, MODE_M2, MODE_M3
 from tunnel_sim import plots
@@ -37,17 +39,21 @@ FlyFunction = Callable[..., FlightLog]
 
 
 def _fly_kinematic(world: World, params: dict[str, Any], duration: float, noise: float, surface: WallSurface,
-                   on_sample: Callable[..., None]) -> FlightLog:
+                   on_sample: Callable[..., None], say: Say = quiet) -> FlightLog:
     return fly_kinematic(world, params, duration, noise=noise, seed=params["seed"], surface=surface,
                          on_sample=on_sample)
 
 
 def _fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: float, surface: WallSurface,
-                   on_sample: Callable[..., None]) -> FlightLog:
+                   on_sample: Callable[..., None], say: Say = quiet) -> FlightLog:
+    from tunnel_perception import kernels
+
+    kernels.warm_up(say=say)  # the robust pipeline's, before the flight starts the clock
     return fly_quadrotor(world, params, duration, noise=noise, surface=surface, on_sample=on_sample)
 
 
-#: Vehicle models of ``tunnelnav sim --model``. Each flies ``world`` and returns a FlightLog.
+#: Vehicle models of ``tunnelnav sim --model``. Each flies ``world`` and returns a FlightLog; ``say``
+#: hears its progress lines (e.g. loading the kernels).
 FLIGHT_MODELS: dict[str, FlyFunction] = {"kinematic": _fly_kinematic, "quadrotor": _fly_quadrotor}
 #: Extra parameter sets a model accepts (``--param``), merged with the navigation ones.
 MODEL_PARAMS: dict[str, ParamSet] = {"kinematic": KINEMATIC_PARAMS, "quadrotor": QUADROTOR_SIM_PARAMS}
@@ -70,10 +76,20 @@ class SimRequest:
     plots: bool = True
 
 
-def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[str], None] | None = None
-            ) -> dict[str, Any]:
-    """Run one simulation; returns the summary (also written to ``req.out/summary.json``)."""
+def describe_world(world: World) -> str:
+    """``name (N wall points[, T triangles])``: a world in one line, for progress lines."""
+    mesh = f", {world.triangles.shape[0]} triangles" if world.has_mesh else ""
+    return f"{world.name} ({world.points.shape[0]} wall points{mesh})"
+
+
+def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[str], None] | None = None,
+            progress: Say | None = None) -> dict[str, Any]:
+    """Run one simulation; returns the summary (also written to ``req.out/summary.json``).
+    ``progress`` hears what each long step is doing (world loaded, kernels, flight, plots); the
+    flight also draws a bar on a terminal then."""
     log = log or (lambda m: print(m, file=sys.stderr))
+    say = progress or quiet
+    t0 = time.perf_counter()
     if req.model not in FLIGHT_MODELS:
         raise InputError(f"unknown model '{req.model}' (choose {', '.join(FLIGHT_MODELS)})")
     pset = sim_param_set(req.model)
@@ -90,6 +106,7 @@ def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[
         raise InputError(f"--noise must be a non-negative standard deviation in metres, got {noise}")
 
     surface = WallSurface(world)
+    say(f"world {describe_world(world)}: loaded in {time.perf_counter() - t0:.1f} s")
     start_clearance = float(surface.distance(world.start[None])[0])
     if start_clearance <= params["vehicle_radius"]:
         raise InputError(f"start {world.start.tolist()} is {start_clearance:.2f} m from the wall, inside "
@@ -103,8 +120,22 @@ def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[
     out.mkdir(parents=True, exist_ok=True)
     traj_path = out / "trajectory.csv"
     with TrajectoryWriter(traj_path) as writer:
-        flight = FLIGHT_MODELS[req.model](world, params, duration, noise, surface,
-                                          lambda t, c, V, mode: writer.write(t, c, V, mode))
+        fly = FLIGHT_MODELS[req.model]
+        flown = bar(duration, "s", "fly", enabled=progress is not None)  # simulated seconds
+        started = [False]
+
+        def on_sample(t: float, c: np.ndarray, V: np.ndarray, mode: str) -> None:
+            if not started[0]:
+                say(f"flying the {req.model} model (at most {duration:g} s of simulated time)...")
+                started[0] = True
+            writer.write(t, c, V, mode)
+            flown.update(min(t, duration) - flown.n)
+
+        try:
+            flight = fly(world, params, duration, noise, surface, on_sample, say=say)
+        finally:
+            flown.close()
+        say(f"flown {flight.t[-1] if flight.t else 0.0:.1f} s of simulated time in {flight.wall_clock_s:.1f} s")
     summary, arrays = score_flight(world, flight, params, surface, req.model, noise, duration)
     extra_summary = getattr(flight, "extra_summary", None)  # model-specific fields (quadrotor: thrust, phases)
     if extra_summary is not None:
@@ -115,6 +146,7 @@ def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[
     save_world_ply(world, out / "world.ply")
     write_json(out / "summary.json", summary)
     if req.plots:
+        say(f"writing the plots to {out}...")
         write_plots(out, world, arrays, params, noise, title=f"world {world.name} ({req.model})")
         extra_plots = getattr(flight, "write_plots", None)  # quadrotor: Fig. 15-20
         if extra_plots is not None:

@@ -58,6 +58,7 @@ from tunnel_common.node_support import (
     LatencyStats,
     StatusPublisher,
     declare_parameters,
+    progress_logger,
     run_node,
     stamp_to_seconds,
 )
@@ -70,7 +71,7 @@ from tunnel_sim.depth_camera import DepthCamera, camera_model, optical_pose
 from tunnel_sim.fcu_process import FcuProcess
 from tunnel_sim.kinematic_sim import FlightLog
 from tunnel_sim.outputs import TrajectoryWriter, write_json
-from tunnel_sim.run import score_flight
+from tunnel_sim.run import describe_world, score_flight
 from tunnel_sim.scoring import WallSurface, contact_height_position
 from tunnel_sim.sim_fcu import SIM_FCU_PARAMS, SimFcuConfig
 from tunnel_sim.worlds import load_world, save_world_ply
@@ -138,8 +139,12 @@ class SimNode(Node):
         super().__init__("sim_node")
         cams = self.declare_parameter(CAMERAS_PARAM.name, list(CAMERAS_PARAM.default)).value
         self.p = declare_parameters(self, sim_node_params(list(cams)))
+        self.progress = progress_logger(self)  # the orchestrator shows these lines
+        self.progress.info(f"loading world {self.p['world']}...")
+        t0 = time.perf_counter()
         self.world = load_world(self.p["world"], {"world_density": self.p["world_density"]})
         self.surface = WallSurface(self.world)
+        self.progress.info(f"world {describe_world(self.world)}: loaded in {time.perf_counter() - t0:.1f} s")
         self.rng = np.random.default_rng(self.p["seed"]) if self.p["camera_noise"] else None
         self.cameras = []
         for mount in mounts_from_parameters(self.p, list(cams)):
@@ -348,7 +353,11 @@ class SimNode(Node):
         if self.writer is not None:
             self.writer.close()
             self.writer = None
-            self._write_summary()
+            if self.out is not None and self.log.t:
+                self.progress.info(f"writing summary.json and the plots to {self.out}...")
+                t0 = time.perf_counter()
+                self._write_summary()
+                self.progress.info(f"outputs written in {time.perf_counter() - t0:.1f} s")
 
     def _write_summary(self) -> None:
         if self.out is None or not self.log.t:

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
+from tunnel_bringup.cli import LazyChoices
 from tunnel_common.errors import InputError
 from tunnel_common.params import parse_assignments
-from tunnel_perception.pipeline import ALGORITHMS, PERCEPTION_PARAMS, AxisEstimator
+from tunnel_common.progress import terminal_say
 
 HELP = "estimate G1/G2 (Section 5.4) from one cloud in the body frame and print them"
 CLOUD_SUFFIXES = (".npy", ".pcd", ".ply")
@@ -29,8 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    ".pcd or .ply")
     p.add_argument("--velocity", nargs=3, type=float, metavar=("X", "Y", "Z"),
                    help="vehicle velocity in the body frame, m/s (heading F of eq. 7)")
-    p.add_argument("--algorithm", choices=ALGORITHMS, default=None,
-                   help="robust (5.4.2, default) or simple (5.4.1)")
+    p.add_argument("--algorithm", choices=LazyChoices("tunnel_perception.pipeline", "ALGORITHMS"), default=None,
+                   metavar="NAME", help="robust (5.4.2, default) or simple (5.4.1)")
     p.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
                    help="perception parameter (repeatable); see --list-params")
     p.add_argument("--repeat", type=int, default=0, metavar="N", help="run N times and report latency percentiles")
@@ -70,6 +71,10 @@ def _declares_no_points(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    # numba's kernels: imported here, not when `tunnelnav` builds its parser
+    from tunnel_perception import kernels
+    from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator
+
     if args.list_params:
         for prm in PERCEPTION_PARAMS:
             unit = f" [{prm.unit}]" if prm.unit else ""
@@ -84,8 +89,10 @@ def run(args: argparse.Namespace) -> int:
     params = parse_assignments(args.param)
     if args.algorithm:
         params["algorithm"] = args.algorithm
+    params = PERCEPTION_PARAMS.validate(params)
+    points = load_cloud(args.cloud)  # bad input fails before the kernels load
+    kernels.warm_up(say=terminal_say("perceive"))
     est = AxisEstimator(params)
-    points = load_cloud(args.cloud)
     velocity = np.array(args.velocity, dtype=float)
     result = est.estimate(points, velocity)
     latencies = [result.latency_s]

@@ -1,4 +1,10 @@
-"""``tunnelnav sim``: fly a simulated tunnel (Table I scenario a-g or a world file)."""
+"""``tunnelnav sim``: fly a simulated tunnel (Table I scenario a-g or a world file).
+
+The simulator (:mod:`tunnel_sim.run`: numpy, scipy, Open3D, numba, matplotlib) takes seconds to
+import, so it is imported only when ``sim`` runs (not for ``tunnelnav demo`` or ``--help``), after
+the first progress line on a terminal (:mod:`tunnel_common.progress`); so are the --model choices
+(:class:`tunnel_bringup.cli.LazyChoices`).
+"""
 
 from __future__ import annotations
 
@@ -8,17 +14,17 @@ import sys
 import time
 from pathlib import Path
 
+from tunnel_bringup.cli import LazyChoices
 from tunnel_common.params import parse_assignments
-from tunnel_sim.run import FLIGHT_MODELS, SimRequest, run_sim, sim_param_set
-from tunnel_sim.worlds import SCENARIOS
+from tunnel_common.progress import terminal_say
 
 HELP = "fly a simulated tunnel (Table I scenario a-g, or a .ply/.pcd/.npy world) and write outputs"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", "-w", help="scenario a-g (Table I) or a world file .ply/.pcd/.npy")
-    p.add_argument("--model", default="kinematic", choices=sorted(FLIGHT_MODELS),
-                   help="vehicle model (default: kinematic, Section 4)")
+    p.add_argument("--model", default="kinematic", choices=LazyChoices("tunnel_sim.run", "FLIGHT_MODELS"),
+                   metavar="MODEL", help="vehicle model: %(choices)s (default: kinematic, Section 4)")
     p.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter (repeatable); see --list-params")
     p.add_argument("--start", nargs=3, type=float, metavar=("X", "Y", "Z"), help="start position (world frame, m)")
@@ -35,6 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.list_worlds:
         from tunnel_sim.lab_worlds import LAB_TUNNELS
+        from tunnel_sim.worlds import SCENARIOS
 
         for name, sc in SCENARIOS.items():
             params = ", ".join(f"{k}={v:.3g}" for k, v in sc.params.items())
@@ -43,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:5s} {lab.description}")
         return 0
     if args.list_params:
+        from tunnel_sim.run import sim_param_set
+
         for prm in sim_param_set(args.model):
             bounds = prm.bounds_text()
             unit = f" [{prm.unit}]" if prm.unit else ""
@@ -54,11 +63,17 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--world is required (a-g or a .ply/.pcd/.npy file)")
     from tunnel_bringup.cli import repo_root
 
+    params = parse_assignments(args.param)
+    say = terminal_say("sim")
+    if say is not None:
+        say(f"importing the simulator, then loading world {args.world}...")
+    from tunnel_sim.run import SimRequest, run_sim
+
     out = args.out or repo_root() / "runs" / f"sim-{Path(args.world).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
-    req = SimRequest(world=args.world, model=args.model, params=parse_assignments(args.param),
+    req = SimRequest(world=args.world, model=args.model, params=params,
                      start=args.start, heading=args.heading, duration=args.duration, noise=args.noise,
                      out=out, plots=not args.no_plots)
-    summary = run_sim(req, config_dirs=(repo_root() / "config" / "worlds",))
+    summary = run_sim(req, config_dirs=(repo_root() / "config" / "worlds",), progress=say)
     if args.json:
         json.dump(json.loads((Path(out) / "summary.json").read_text()), sys.stdout, indent=2)
         print()
