@@ -20,6 +20,10 @@ RUN apt-get update \
 WORKDIR /ws
 # The dependency layer first (cached while requirements.lock is unchanged): tools/setup.sh installs
 # requirements.lock without its ros- lines, exactly as `make setup` does on a host (plus the wheels).
+# It also compiles the numba kernels into numba's cache, src/*/*/__pycache__ in the image
+# (tools/precompile_kernels.py; .dockerignore keeps the host's caches out): `make test` in the
+# container loads them. Both COPYs give a source the same modification time (the host's, to the
+# second), so the second run below finds the stamp current.
 COPY requirements.lock requirements.in Makefile colcon.meta ./
 COPY tools/ tools/
 COPY src/ src/

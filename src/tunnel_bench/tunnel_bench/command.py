@@ -37,7 +37,10 @@ def collect() -> dict[str, object]:
 
 
 def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    print("bench: importing the benchmarks (every package)...", file=sys.stderr, flush=True)
     benches = collect()
+    print(f"bench: {len(benches)} benchmarks imported in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     if args.list:
         for name in benches:
             print(name)

@@ -71,8 +71,33 @@ def test_sim_says_what_it_is_doing_on_a_terminal(tmp_path):
     assert proc.returncode == 0, b"".join(chunks).decode(errors="replace")
     err = [ln.strip() for ln in re.split(r"[\r\n]+", b"".join(chunks).decode(errors="replace")) if ln.strip()]
     progress = [ln for ln in err if ln.startswith("sim: ")]
-    assert progress[0] == "sim: importing the simulator, then loading world lab1...", err
-    assert re.fullmatch(r"sim: world lab1 \(\d+ wall points, \d+ triangles\): loaded in \d+\.\d s", progress[1]), err
-    assert progress[2] == "sim: flying the kinematic model (at most 2 s of simulated time)...", err
-    assert re.fullmatch(r"sim: flown \d+\.\d s of simulated time in \d+\.\d s", progress[3]), err
+    assert progress[:2] == ["sim: importing the simulator...", "sim: loading world lab1..."], err
+    assert re.fullmatch(r"sim: world lab1 \(\d+ wall points, \d+ triangles\): loaded in \d+\.\d s", progress[2]), err
+    assert progress[3] == "sim: flying the kinematic model (at most 2 s of simulated time)...", err
+    assert re.fullmatch(r"sim: flown \d+\.\d s of simulated time in \d+\.\d s", progress[4]), err
     assert "outputs in" in stdout and "sim: " not in stdout
+
+
+def test_the_orchestrator_says_what_it_waits_for_after_a_silence_then_less_often(repo, tmp_path, monkeypatch):
+    from tunnel_bringup import orchestrator
+
+    clock = [100.0]
+    monkeypatch.setattr(orchestrator.time, "monotonic", lambda: clock[0])
+    said: list[str] = []
+    orch = Orchestrator(load_profile(repo / "config" / "sim.yaml", [], config_dir=repo / "config"), tmp_path, None,
+                        say=said.append)
+    orch.children = {}
+    q = orchestrator.QUIET_NOTE_S
+    notes = []
+    for t in (0.5 * q, 0.99 * q, q, 2 * q, 2.99 * q, 3 * q, 6.99 * q, 7 * q):
+        clock[0] = 100.0 + t
+        orch._note_if_quiet(100.0, lambda: "perception_node to finish starting")
+        if said and said[-1] not in notes:
+            notes.append(said[-1])
+    # after QUIET_NOTE_S, then after twice that silence, then four times
+    assert [n.split("]")[0] for n in notes] == [f"[{t:6.1f} s" for t in (q, 3 * q, 7 * q)], notes
+    assert all(n.endswith("waiting for perception_node to finish starting") for n in notes)
+    orch.say("[  80.0 s] mission ARMING")  # any other line: the next wait is noted after QUIET_NOTE_S again
+    clock[0] += q
+    orch._note_if_quiet(100.0, lambda: "the disarm")
+    assert said[-1].endswith("waiting for the disarm")

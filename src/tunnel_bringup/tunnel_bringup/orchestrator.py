@@ -9,7 +9,7 @@ loggers (``[<node>.progress]`` in their logs: perception_node loading its compil
 sim_node loading the world or writing its plots; :mod:`tunnel_common.progress`), the mission's
 phases, and after ``QUIET_NOTE_S`` without a line, what it is still waiting for (nodes that have
 not joined the graph or not published a status yet, the preflight checks, the disarm, a node that
-is slow to stop).
+is slow to stop; then after 10, 20, ... s more while that wait lasts).
 
 No launch files, no tf2: static camera transforms are node parameters. Exit status: 0 mission
 flown and landed; 1 flown but with a failsafe landing; 2 bad configuration (a node refused its
@@ -44,8 +44,9 @@ STATUS_NODES = ("perception_node", "navigation_node", "control_node", "mavlink_b
 #: A line of a node's progress logger in its log (rcutils' default output format).
 PROGRESS_LINE = re.compile(rf"^\[(?P<level>[A-Z]+)\] \[[0-9.]+\] \[(?P<node>[\w.]+?)\.{PROGRESS_LOGGER}\]: "
                            r"(?P<text>.*)$")
-#: Seconds without a line after which the orchestrator says what it is still waiting for.
-QUIET_NOTE_S = 10.0
+#: Seconds without a line after which the orchestrator says what it is still waiting for; each
+#: further note of the same wait comes after twice the silence of the one before.
+QUIET_NOTE_S = 5.0
 
 
 @dataclass
@@ -155,6 +156,7 @@ class Orchestrator:
         self.bag_dir = bag_dir
         self._print = say
         self._said_at = time.monotonic()  # the last line said (for the notes after QUIET_NOTE_S)
+        self._note_after = QUIET_NOTE_S  # silence before the next note
         self.children: dict[str, Child] = {}
         self.log = MissionLog()
         self.stop_reason = ""
@@ -163,9 +165,10 @@ class Orchestrator:
         self._signal: int | None = None
 
     # --- the console ----------------------------------------------------------------------
-    def say(self, text: str) -> None:
+    def say(self, text: str, note: bool = False) -> None:
         self._print(text)
         self._said_at = time.monotonic()
+        self._note_after = 2 * self._note_after if note else QUIET_NOTE_S
 
     def _relay(self, t0: float) -> None:
         """Say the new lines of the nodes' progress loggers."""
@@ -180,8 +183,8 @@ class Orchestrator:
         """Relay, then after QUIET_NOTE_S without a line say what the run is waiting for."""
         self._relay(t0)
         now = time.monotonic()
-        if now - self._said_at >= QUIET_NOTE_S:
-            self.say(f"[{now - t0:6.1f} s] waiting for {waiting_for()}")
+        if now - self._said_at >= self._note_after:
+            self.say(f"[{now - t0:6.1f} s] waiting for {waiting_for()}", note=True)
 
     def _starting(self) -> list[str]:
         """Nodes in the run that have not published a status yet (still building themselves)."""

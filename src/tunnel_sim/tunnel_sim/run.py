@@ -89,12 +89,13 @@ def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[
     flight also draws a bar on a terminal then."""
     log = log or (lambda m: print(m, file=sys.stderr))
     say = progress or quiet
-    t0 = time.perf_counter()
     if req.model not in FLIGHT_MODELS:
         raise InputError(f"unknown model '{req.model}' (choose {', '.join(FLIGHT_MODELS)})")
     pset = sim_param_set(req.model)
     user = dict(req.params or {})
     pset.validate(user)  # unknown names and bad values fail before the world is loaded
+    say(f"loading world {req.world}...")
+    t0 = time.perf_counter()
     world = load_world(req.world, user, req.start, req.heading, config_dirs)
     scenario_defaults = {k: v for k, v in world.params.items() if k in pset.names}
     params = pset.with_defaults(**scenario_defaults).validate(user)
@@ -121,20 +122,20 @@ def run_sim(req: SimRequest, config_dirs: tuple[Path, ...] = (), log: Callable[[
     traj_path = out / "trajectory.csv"
     with TrajectoryWriter(traj_path) as writer:
         fly = FLIGHT_MODELS[req.model]
-        flown = bar(duration, "s", "fly", enabled=progress is not None)  # simulated seconds
-        started = [False]
+        flown: list[Any] = []  # the bar of simulated seconds, from the first sample (after the model's set-up lines)
 
         def on_sample(t: float, c: np.ndarray, V: np.ndarray, mode: str) -> None:
-            if not started[0]:
+            if not flown:
                 say(f"flying the {req.model} model (at most {duration:g} s of simulated time)...")
-                started[0] = True
+                flown.append(bar(duration, "s", "fly", enabled=progress is not None))
             writer.write(t, c, V, mode)
-            flown.update(min(t, duration) - flown.n)
+            flown[0].update(min(t, duration) - flown[0].n)
 
         try:
             flight = fly(world, params, duration, noise, surface, on_sample, say=say)
         finally:
-            flown.close()
+            for b in flown:
+                b.close()
         say(f"flown {flight.t[-1] if flight.t else 0.0:.1f} s of simulated time in {flight.wall_clock_s:.1f} s")
     summary, arrays = score_flight(world, flight, params, surface, req.model, noise, duration)
     extra_summary = getattr(flight, "extra_summary", None)  # model-specific fields (quadrotor: thrust, phases)

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     params = parse_assignments(args.param)
     say = terminal_say("sim")
     if say is not None:
-        say(f"importing the simulator, then loading world {args.world}...")
+        say("importing the simulator...")
     from tunnel_sim.run import SimRequest, run_sim
 
     out = args.out or repo_root() / "runs" / f"sim-{Path(args.world).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
