@@ -79,10 +79,12 @@ def test_up_to_date_needs_the_key_and_every_cache_file(tmp_path):
 
 
 def test_a_second_run_is_a_no_op_by_its_stamp(tmp_path):
-    """The first run compiles (or loads: setup ran already) every group and writes the stamp; the
-    second finds the stamp current and does nothing; a stamp whose cache files are gone does not
-    count."""
+    """``--check`` fails on a missing stamp; the first run compiles (or loads: setup ran already)
+    every group and writes the stamp; the second finds the stamp current and does nothing (and
+    ``--check`` passes); a stamp whose cache files are gone does not count."""
     stamp = tmp_path / "kernels-stamp"
+    stale = _run("--stamp", str(stamp), "--check")  # setup.sh's test, before it runs the warm-ups
+    assert (stale.returncode, stale.stdout) == (1, "") and not stamp.exists()
     first = _run("--stamp", str(stamp), "--verbose")
     assert first.returncode == 0, first.stdout + first.stderr
     for group in ("perception", "simulator"):
@@ -97,6 +99,8 @@ def test_a_second_run_is_a_no_op_by_its_stamp(tmp_path):
     assert second.returncode == 0, second.stderr
     assert second.stdout.strip().splitlines() == [f"tunnelnav setup: numba kernels up to date ({stamp})"]
     assert stamp.stat().st_mtime_ns == before
+    current = _run("--stamp", str(stamp), "--check")
+    assert (current.returncode, current.stdout) == (0, "")
 
     stamp.write_text(json.dumps({**saved, "cache_files": [*saved["cache_files"], str(tmp_path / "deleted.nbc")]}))
     third = _run("--stamp", str(stamp))

@@ -28,7 +28,9 @@ kernels then compile in the first process that needs them (perception_node says 
 
 Usage: ``tools/precompile_kernels.py [--stamp PATH] [--force] [--verbose]`` (inside ``tools/env.sh``).
 Exit status 0 when every kernel is compiled and cached, 1 when a warm-up failed or left a kernel of a
-kernel module uncompiled (a new kernel needs a warm-up: :data:`GROUPS`).
+kernel module uncompiled (a new kernel needs a warm-up: :data:`GROUPS`). ``--check`` only tells by
+its exit status whether the stamp is current; it imports nothing of the workspace, so setup.sh runs
+it with the venv's Python alone (sourcing tools/env.sh costs a second) and the rest only when needed.
 """
 
 from __future__ import annotations
@@ -247,14 +249,17 @@ def uncovered(sources: dict[str, Path]) -> list[str]:
 
 
 def precompile(stamp_path: Path, src: Path = ROOT / "src", force: bool = False, verbose: bool = False,
-               say: Callable[[str], None] = print) -> int:
-    """Compile the kernels unless the stamp says they are cached; exit status (module docstring)."""
+               check: bool = False, say: Callable[[str], None] = print) -> int:
+    """Compile the kernels unless the stamp says they are cached; exit status (module docstring).
+    ``check``: only say by the exit status whether the stamp is current (0) or not (1)."""
     sources = kernel_sources(src)
     key = stamp_key(sources)
     if not force and up_to_date(read_stamp(stamp_path), key):
         if verbose:
             say(f"{PREFIX} numba kernels up to date ({stamp_path})")
         return 0
+    if check:
+        return 1
     missing = uncovered(sources)
     if missing:
         say(f"{PREFIX} {', '.join(missing)} import numba but no warm-up of tools/precompile_kernels.py covers "
@@ -281,8 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stamp", type=Path, default=ROOT / "install" / ".kernels-stamp", help="stamp file")
     p.add_argument("--force", action="store_true", help="run the warm-ups even when the stamp matches")
     p.add_argument("--verbose", action="store_true", help="say so when the kernels are up to date")
+    p.add_argument("--check", action="store_true", help="exit 0 if the stamp is current, else 1; compile nothing "
+                   "(needs no workspace environment: setup.sh runs it on every ./tunnelnav)")
     args = p.parse_args(argv)
-    return precompile(args.stamp, force=args.force, verbose=args.verbose, say=lambda m: print(m, flush=True))
+    return precompile(args.stamp, force=args.force, verbose=args.verbose, check=args.check,
+                      say=lambda m: print(m, flush=True))
 
 
 if __name__ == "__main__":

@@ -109,8 +109,11 @@ if [ "$(cat install/.build-stamp 2>/dev/null)" != "$want_build" ]; then
 fi
 
 # The numba kernels, compiled once per change into numba's cache (__pycache__ beside their sources);
-# the script keeps its own stamp (install/.kernels-stamp) and prints its steps and their times.
-# shellcheck disable=SC1091
-( source tools/env.sh && python tools/precompile_kernels.py --stamp install/.kernels-stamp ) \
-    || die "compiling the numba kernels failed (see above); rerun tools/setup.sh after fixing it"
+# the script keeps its own stamp (install/.kernels-stamp) and prints its steps and their times. Its
+# --check needs only the venv's Python; the compile runs in the workspace environment.
+if ! $venv/bin/python tools/precompile_kernels.py --check --stamp install/.kernels-stamp; then
+    # shellcheck disable=SC1091
+    ( source tools/env.sh && python tools/precompile_kernels.py --stamp install/.kernels-stamp ) \
+        || die "compiling the numba kernels failed (see above); rerun tools/setup.sh after fixing it"
+fi
 say "ready"
