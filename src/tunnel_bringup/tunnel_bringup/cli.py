@@ -17,7 +17,7 @@ import argparse
 import importlib
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from tunnel_common.allocator import keep_large_blocks_in_the_heap
@@ -31,12 +31,15 @@ COMMANDS = {name: f"tunnel_bringup.commands.{name}" for name in ("demo", "sim", 
 class LazyChoices:
     """argparse ``choices`` read from ``module.attribute`` (names: its keys or items) when first
     needed: when that option is parsed or its help printed, not when the parser is built. Give the
-    option a ``metavar`` (argparse formats the choices of an option without one when it is added)."""
+    option a ``metavar`` (argparse formats the choices of an option without one when it is added).
+    ``before_import`` runs before the module is first imported (a progress line: it may take seconds)."""
 
-    def __init__(self, module: str, attribute: str):
-        self.module, self.attribute = module, attribute
+    def __init__(self, module: str, attribute: str, before_import: Callable[[], None] | None = None):
+        self.module, self.attribute, self.before_import = module, attribute, before_import
 
     def _names(self) -> list[str]:
+        if self.before_import is not None and self.module not in sys.modules:
+            self.before_import()
         return sorted(getattr(importlib.import_module(self.module), self.attribute))
 
     def __contains__(self, name: object) -> bool:

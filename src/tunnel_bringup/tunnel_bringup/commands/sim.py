@@ -21,9 +21,16 @@ from tunnel_common.progress import terminal_say
 HELP = "fly a simulated tunnel (Table I scenario a-g, or a .ply/.pcd/.npy world) and write outputs"
 
 
+def _importing() -> None:
+    """Say (on a terminal) that the simulator is about to be imported, unless it is: it takes seconds."""
+    say = terminal_say("sim")
+    if say is not None and "tunnel_sim.run" not in sys.modules:
+        say("importing the simulator...")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world", "-w", help="scenario a-g (Table I) or a world file .ply/.pcd/.npy")
-    p.add_argument("--model", default="kinematic", choices=LazyChoices("tunnel_sim.run", "FLIGHT_MODELS"),
+    p.add_argument("--model", default="kinematic", choices=LazyChoices("tunnel_sim.run", "FLIGHT_MODELS", _importing),
                    metavar="MODEL", help="vehicle model: %(choices)s (default: kinematic, Section 4)")
     p.add_argument("--param", "-p", action="append", default=[], metavar="NAME=VALUE",
                    help="override a parameter (repeatable); see --list-params")
@@ -64,16 +71,14 @@ def run(args: argparse.Namespace) -> int:
     from tunnel_bringup.cli import repo_root
 
     params = parse_assignments(args.param)
-    say = terminal_say("sim")
-    if say is not None:
-        say("importing the simulator...")
+    _importing()
     from tunnel_sim.run import SimRequest, run_sim
 
     out = args.out or repo_root() / "runs" / f"sim-{Path(args.world).stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     req = SimRequest(world=args.world, model=args.model, params=params,
                      start=args.start, heading=args.heading, duration=args.duration, noise=args.noise,
                      out=out, plots=not args.no_plots)
-    summary = run_sim(req, config_dirs=(repo_root() / "config" / "worlds",), progress=say)
+    summary = run_sim(req, config_dirs=(repo_root() / "config" / "worlds",), progress=terminal_say("sim"))
     if args.json:
         json.dump(json.loads((Path(out) / "summary.json").read_text()), sys.stdout, indent=2)
         print()
