@@ -2,7 +2,7 @@
 """Compile every numba kernel of the workspace ahead of time into numba's cache (``make setup``).
 
 The kernels are ``numba.njit(cache=True)``: the first process that calls one with a new signature
-compiles it (the perception kernels take ~40 s on a laptop core) and stores the machine code in
+compiles it (the perception kernels take ~40 s, a minute on a busy machine) and stores the code in
 numba's cache, ``__pycache__`` beside the source file (``src/<pkg>/<pkg>/__pycache__``: colcon's
 symlink install imports the sources from src/; ``*.nbi`` index and ``*.nbc`` code files, ignored by
 git and kept out of the Docker build context by .dockerignore). Every later process loads them from
