@@ -489,3 +489,383 @@ def warm_up() -> float:
     rehash(*table, n, 32)
     _WARM = time.perf_counter() - t0
     return _WARM
+
+
+# -- the rolling local map (tunnel_perception.local_map) ------------------------------------
+#
+# The map's table is the one above reshaped so that a lookup touches two cache lines instead
+# of four (the map registers every frame, not only the regions steps 3-7 read):
+#
+# - ``slots`` (cap, 2) int64: the open-addressing hash of :func:`_slot` (the same hash, linear
+#   probing, EMPTY = -1), key and dense index side by side;
+# - ``dkeys`` (rows,) int64 and ``drow`` (rows, 6) float64: the voxels, dense: key; offset sums
+#   (in voxels, as above) and point count, then the stamp and the number of the frame that
+#   last saw the voxel. The first ``n`` rows are occupied; the hash is at most half full.
+#
+# Keys are absolute, MAP_BITS bits per axis: the grid index plus MAP_KEY_OFFSET, so a voxel
+# keeps its key wherever the vehicle goes. Voxels are deleted (expiry, eviction, free space):
+# the slot by backward-shift deletion (no tombstones: probe runs never degrade), the dense row
+# by moving the last row into it.
+
+#: Bits per axis of a local-map voxel key, and the key of grid index 0 (keys stay >= 0).
+MAP_BITS = 21
+MAP_KEY_OFFSET = 1 << (MAP_BITS - 1)
+#: Columns of a local-map row.
+ROW_SUMS, ROW_COUNT, ROW_STAMP, ROW_FRAME, ROW_WIDTH = 0, 3, 4, 5, 6
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _home(key, mask):
+    """The slot where :func:`_slot`'s probe starts for ``key`` (the same hash)."""
+    h = key * np.int64(-7046029254386353131)
+    return (h ^ (h >> 29)) & mask
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _map_slot(slots, key, mask):
+    """:func:`_slot` on the map's (cap, 2) slots."""
+    i = _home(key, mask)
+    while True:
+        k = slots[i, 0]
+        if k == key or k == EMPTY:  # noqa: SIM109 (plain compares in the compiled loop)
+            return i
+        i = (i + 1) & mask
+
+
+@numba.njit(cache=True, nogil=True)
+def map_delete(v, slots, dkeys, drow, n):
+    """Delete dense voxel ``v`` of the ``n`` occupied ones: its slot by backward-shift deletion
+    (each later key of the probe run whose home allows it moves up), then the last dense row
+    moves into row v (its slot re-pointed). Returns n - 1."""
+    mask = slots.shape[0] - 1
+    i = _map_slot(slots, dkeys[v], mask)
+    j = i
+    while True:
+        j = (j + 1) & mask
+        k = slots[j, 0]
+        if k == EMPTY:
+            break
+        home = _home(k, mask)
+        # the key at j may fill slot i unless its home lies cyclically in (i, j]
+        if (j > i and (home <= i or home > j)) or (j < i and home <= i and home > j):
+            slots[i, 0] = k
+            slots[i, 1] = slots[j, 1]
+            i = j
+    slots[i, 0] = EMPTY
+    last = n - 1
+    if v != last:
+        key = dkeys[last]
+        slots[_map_slot(slots, key, mask), 1] = v
+        dkeys[v] = key
+        for a in range(ROW_WIDTH):
+            drow[v, a] = drow[last, a]
+    return last
+
+
+@numba.njit(cache=True, nogil=True)
+def map_insert_tiles(pts, w, h, tile, start, max_stride, spacing, interleave, phase_r, phase_c, A, b, c, r2, frame,
+                     cycle_start, stamp, slots, dkeys, drow, n, limit, depth, counts):
+    """Register the points of an h x w image (camera frame, float32, any strides; an
+    unorganized cloud is a 1 x N image with ``tile`` 1) into the local map, tile by tile
+    (``tile`` x ``tile`` pixels, row-major, from tile ``start``).
+
+    Sampling (organized): each tile gets a stride s, the largest power of two <= max_stride
+    with s * d <= ``spacing`` (metres), d its pixel footprint measured from its four corner
+    points (the largest corner-to-corner distance per pixel along a row or a column); s = 1
+    when a corner has no return. Of that s-lattice (rows and columns = s // 2 mod s, image
+    wide), this frame takes every ``interleave``-th row and column, at offset (phase_r,
+    phase_c) lattice steps: the interleave**2 phases of a cycle take every lattice point once.
+
+    u = A p + b (voxel units, absolute: the key offset included). Points farther than sqrt(r2)
+    from c (camera frame), NaN/Inf, or outside the key range are skipped and counted
+    (counts[0]: not finite, counts[1]: out of range). A voxel met for the first time since
+    frame ``cycle_start`` restarts its sums (the revisit rule of
+    :mod:`tunnel_perception.local_map`); every voxel met takes this ``frame`` and ``stamp``.
+
+    depth[tile] receives the smallest and largest depth (z) of the tile's finite corners and
+    samples, at any range (NaN: none), for the free-space test of :func:`map_sweep`; tile 1
+    (unorganized) records none.
+
+    Stops before a tile that could take the map past ``limit`` voxels; returns (next tile,
+    occupied voxels, points added)."""
+    mask = slots.shape[0] - 1
+    tw = (w + tile - 1) // tile
+    n_tiles = tw * ((h + tile - 1) // tile)
+    top = (1 << MAP_BITS) - 1
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = (A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2],
+                                                   A[2, 0], A[2, 1], A[2, 2])
+    b0, b1, b2 = b[0], b[1], b[2]
+    c0, c1, c2 = c[0], c[1], c[2]
+    lim = np.float64(top + 1)
+    fframe, fcycle = np.float64(frame), np.float64(cycle_start)
+    # the direct-mapped voxel cache of accumulate_image_blocks (same lines, same flush)
+    ckeys = np.full(CACHE_LINES, EMPTY, dtype=np.int64)
+    cvox = np.zeros(CACHE_LINES, dtype=np.int64)
+    cacc = np.zeros(CACHE_LINES * 4)
+    added = 0
+    j = start
+    while j < n_tiles and n + tile * tile <= limit:
+        r0, q0 = (j // tw) * tile, (j % tw) * tile
+        j += 1
+        s = 1
+        zt, zlo = -np.inf, np.inf
+        if tile > 1:
+            r1, q1 = min(r0 + tile, h - 1), min(q0 + tile, w - 1)
+            ok = True
+            for p in (r0 * w + q0, r0 * w + q1, r1 * w + q0, r1 * w + q1):
+                zc = np.float64(pts[p, 2])
+                if np.isfinite(np.float64(pts[p, 0]) + np.float64(pts[p, 1]) + zc):
+                    zt = max(zt, zc)
+                    zlo = min(zlo, zc)
+                else:
+                    ok = False
+            if ok:
+                d = 0.0
+                for pa, pb, steps in ((r0 * w + q0, r0 * w + q1, q1 - q0), (r1 * w + q0, r1 * w + q1, q1 - q0),
+                                      (r0 * w + q0, r1 * w + q0, r1 - r0), (r0 * w + q1, r1 * w + q1, r1 - r0)):
+                    if steps > 0:
+                        e0 = np.float64(pts[pa, 0]) - np.float64(pts[pb, 0])
+                        e1 = np.float64(pts[pa, 1]) - np.float64(pts[pb, 1])
+                        e2 = np.float64(pts[pa, 2]) - np.float64(pts[pb, 2])
+                        d = max(d, np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) / steps)
+                s = max_stride
+                while s > 1 and s * d > spacing:
+                    s //= 2
+        step = s * interleave
+        first_row = r0 + (s // 2 + s * phase_r - r0) % step
+        first_col = q0 + (s // 2 + s * phase_c - q0) % step
+        rows_end, cols_end = min(r0 + tile, h), min(q0 + tile, w)
+        for row in range(first_row, rows_end, step):
+            for p in range(row * w + first_col, row * w + cols_end, step):
+                x = np.float64(pts[p, 0])
+                y = np.float64(pts[p, 1])
+                z = np.float64(pts[p, 2])
+                dx, dy, dz = x - c0, y - c1, z - c2
+                d2 = dx * dx + dy * dy + dz * dz
+                if not (d2 <= r2):  # NaN / Inf / far
+                    if np.isfinite(d2):
+                        counts[1] += 1
+                        zt = max(zt, z)
+                        zlo = min(zlo, z)
+                    else:
+                        counts[0] += 1
+                    continue
+                zt = max(zt, z)
+                zlo = min(zlo, z)
+                u0 = a00 * x + a01 * y + a02 * z + b0
+                u1 = a10 * x + a11 * y + a12 * z + b1
+                u2 = a20 * x + a21 * y + a22 * z + b2
+                if not (0.0 <= u0 < lim and 0.0 <= u1 < lim and 0.0 <= u2 < lim):
+                    counts[1] += 1
+                    continue
+                i0, i1, i2 = np.int64(u0), np.int64(u1), np.int64(u2)  # u >= 0: truncation is floor
+                key = (i0 << (2 * MAP_BITS)) | (i1 << MAP_BITS) | i2
+                line = (i0 * 7 + i1 * 3 + i2) & (CACHE_LINES - 1)
+                if ckeys[line] != key:
+                    if ckeys[line] != EMPTY:
+                        _flush_line(cacc, cvox, line, drow)
+                    sl = _map_slot(slots, key, mask)
+                    if slots[sl, 0] == EMPTY:
+                        slots[sl, 0] = key
+                        slots[sl, 1] = n
+                        dkeys[n] = key
+                        drow[n, ROW_FRAME] = -1.0  # restarted just below
+                        n += 1
+                    v = slots[sl, 1]
+                    if drow[v, ROW_FRAME] < fcycle:  # first met in this cycle: its points replace the old ones
+                        drow[v, 0] = 0.0
+                        drow[v, 1] = 0.0
+                        drow[v, 2] = 0.0
+                        drow[v, ROW_COUNT] = 0.0
+                    drow[v, ROW_STAMP] = stamp
+                    drow[v, ROW_FRAME] = fframe
+                    ckeys[line] = key
+                    cvox[line] = v
+                q = 4 * line
+                cacc[q] += u0 - np.float64(i0)
+                cacc[q + 1] += u1 - np.float64(i1)
+                cacc[q + 2] += u2 - np.float64(i2)
+                cacc[q + 3] += 1.0
+                added += 1
+        if tile > 1:
+            ok = zlo > 0.0 and zt >= zlo
+            depth[j - 1, 0] = zlo if ok else np.nan
+            depth[j - 1, 1] = zt if ok else np.nan
+    for line in range(CACHE_LINES):
+        if ckeys[line] != EMPTY:
+            _flush_line(cacc, cvox, line, drow)
+    return j, n, added
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _grid_centroid(key, drow, v, voxel):
+    """Voxel v's centroid in grid coordinates (metres)."""
+    top = (1 << MAP_BITS) - 1
+    inv = 1.0 / drow[v, ROW_COUNT]
+    return ((np.float64((key >> (2 * MAP_BITS)) - MAP_KEY_OFFSET) + drow[v, 0] * inv) * voxel,
+            (np.float64(((key >> MAP_BITS) & top) - MAP_KEY_OFFSET) + drow[v, 1] * inv) * voxel,
+            (np.float64((key & top) - MAP_KEY_OFFSET) + drow[v, 2] * inv) * voxel)
+
+
+@numba.njit(cache=True, nogil=True)
+def map_sweep(frame, stale_frames, now, horizon, centre, r2, voxel, G, P, intr, dims, depth, tol, max_sec, slots,
+              dkeys, drow, n, counts):
+    """Expiry and free space after a frame was registered, over every voxel it did not meet:
+    deleted when older than ``horizon`` seconds at ``now`` (``horizon`` 0: always; counts[0]),
+    when its centroid lies farther than sqrt(r2) from ``centre`` (counts[1]), or when one of the
+    frame's views shows that what it held is gone or was re-observed elsewhere (counts[2]): not
+    met for ``stale_frames`` frames (a full sampling cycle) and, in view k, not deeper than
+    the deepest return of the tile it projects onto plus ``tol`` / cos(incidence). The
+    incidence comes from the tile's depth span: tan = (zmax - zmin) fx / (tile zmin), the
+    secant capped at ``max_sec`` (a tile across a depth edge has a huge span). View k: P[k]
+    (3, 4) maps grid coordinates to its optical frame, intr[k] = fx, fy, cx, cy, dims[k] =
+    width, height, tiles across, tile size, depth[k] the tiles' (zmin, zmax) (NaN: no return,
+    no evidence). Deeper voxels are occluded and kept. G: grid -> map (for the radius).
+    Returns the occupied count."""
+    ex, ey, ez = centre[0], centre[1], centre[2]
+    fframe = np.float64(frame)
+    for v in range(n - 1, -1, -1):
+        f = drow[v, ROW_FRAME]
+        if f == fframe:
+            continue
+        if horizon == 0.0 or now - drow[v, ROW_STAMP] > horizon:
+            n = map_delete(v, slots, dkeys, drow, n)
+            counts[0] += 1
+            continue
+        q0, q1, q2 = _grid_centroid(dkeys[v], drow, v, voxel)
+        x = G[0, 0] * q0 + G[0, 1] * q1 + G[0, 2] * q2 - ex
+        y = G[1, 0] * q0 + G[1, 1] * q1 + G[1, 2] * q2 - ey
+        z = G[2, 0] * q0 + G[2, 1] * q1 + G[2, 2] * q2 - ez
+        if x * x + y * y + z * z > r2:
+            n = map_delete(v, slots, dkeys, drow, n)
+            counts[1] += 1
+            continue
+        if fframe - f < stale_frames:
+            continue
+        for k in range(P.shape[0]):
+            oz = P[k, 2, 0] * q0 + P[k, 2, 1] * q1 + P[k, 2, 2] * q2 + P[k, 2, 3]
+            if not oz > 0.0:
+                continue
+            ox = P[k, 0, 0] * q0 + P[k, 0, 1] * q1 + P[k, 0, 2] * q2 + P[k, 0, 3]
+            oy = P[k, 1, 0] * q0 + P[k, 1, 1] * q1 + P[k, 1, 2] * q2 + P[k, 1, 3]
+            col = np.floor(intr[k, 0] * ox / oz + intr[k, 2] + 0.5)
+            row = np.floor(intr[k, 1] * oy / oz + intr[k, 3] + 0.5)
+            if not (0.0 <= col < dims[k, 0] and 0.0 <= row < dims[k, 1]):
+                continue
+            tl = (np.int64(row) // dims[k, 3]) * dims[k, 2] + np.int64(col) // dims[k, 3]
+            zlo, zhi = depth[k, tl, 0], depth[k, tl, 1]
+            slope = (zhi - zlo) * intr[k, 0] / (dims[k, 3] * zlo)
+            sec = min(np.sqrt(1.0 + slope * slope), max_sec)
+            if oz <= zhi + tol * sec:  # NaN (no return there): no evidence, kept
+                n = map_delete(v, slots, dkeys, drow, n)
+                counts[2] += 1
+                break
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def map_evict(threshold, frame, count, slots, dkeys, drow, n):
+    """Delete up to ``count`` of the voxels not met by ``frame`` with a stamp <= ``threshold``,
+    older ones first: every one older than ``threshold``, then as many at it as the count
+    allows (the caller picks the threshold: the count-th oldest stamp). Returns (occupied
+    voxels, deleted)."""
+    deleted = 0
+    fframe = np.float64(frame)
+    for at_threshold in (False, True):
+        for v in range(n - 1, -1, -1):
+            if deleted >= count:
+                return n, deleted
+            st = drow[v, ROW_STAMP]
+            if drow[v, ROW_FRAME] != fframe and (st == threshold if at_threshold else st < threshold):
+                n = map_delete(v, slots, dkeys, drow, n)
+                deleted += 1
+    return n, deleted
+
+
+@numba.njit(cache=True, nogil=True)
+def map_rehash(slots, dkeys, drow, n, cap, rows):
+    """The map's table moved into ``cap`` slots (a power of two) and ``rows`` dense rows
+    (n <= rows <= cap // 2), order kept."""
+    nslots = np.full((cap, 2), EMPTY, dtype=np.int64)
+    ndkeys = np.empty(rows, dtype=np.int64)
+    ndrow = np.empty((rows, ROW_WIDTH), dtype=np.float64)
+    mask = cap - 1
+    for v in range(n):
+        key = dkeys[v]
+        s = _map_slot(nslots, key, mask)
+        nslots[s, 0] = key
+        nslots[s, 1] = v
+        ndkeys[v] = key
+        for a in range(ROW_WIDTH):
+            ndrow[v, a] = drow[v, a]
+    return nslots, ndkeys, ndrow
+
+
+@numba.njit(cache=True, nogil=True)
+def map_query(dkeys, drow, n, voxel, M, o, r2, F, lo, hi, band):
+    """The (m, 3) voxel centroids p = M q + o (q: grid coordinates; M, o: grid -> base_link)
+    with |p| <= sqrt(r2) and, with ``band``, lo <= p . F <= hi; in dense order."""
+    out = np.empty((n, 3))
+    m = 0
+    for v in range(n):
+        q0, q1, q2 = _grid_centroid(dkeys[v], drow, v, voxel)
+        x = M[0, 0] * q0 + M[0, 1] * q1 + M[0, 2] * q2 + o[0]
+        y = M[1, 0] * q0 + M[1, 1] * q1 + M[1, 2] * q2 + o[1]
+        z = M[2, 0] * q0 + M[2, 1] * q1 + M[2, 2] * q2 + o[2]
+        if x * x + y * y + z * z > r2:
+            continue
+        if band:
+            s = x * F[0] + y * F[1] + z * F[2]
+            if not (lo <= s <= hi):
+                continue
+        out[m, 0], out[m, 1], out[m, 2] = x, y, z
+        m += 1
+    return out[:m].copy()
+
+
+#: The local map's kernels (for the test that none compiles after :func:`warm_up_local_map`).
+LOCAL_MAP_COMPILED = (map_delete, map_insert_tiles, map_sweep, map_evict, map_rehash, map_query)
+_WARM_MAP: float | None = None
+
+
+def new_map_table(cap: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty local-map table of ``cap`` slots and ``rows`` dense rows: (slots, dkeys, drow)."""
+    return np.full((cap, 2), EMPTY, dtype=np.int64), np.empty(rows, dtype=np.int64), np.empty((rows, ROW_WIDTH))
+
+
+def warm_up_local_map() -> float:
+    """Run the local map's kernels once on tiny inputs of the types
+    :class:`~tunnel_perception.local_map.LocalMap` passes (the point layouts of :func:`warm_up`),
+    so that no insert or query pays JIT time. Returns the seconds the first call took (0 after)."""
+    global _WARM_MAP
+    if _WARM_MAP is not None:
+        return 0.0
+    t0 = time.perf_counter()
+    rec = np.zeros((4, 4), dtype=np.float32)
+    rec[:, :3] = [[0.1, 0.2, 0.3], [np.nan, 0, 0], [np.inf, 0, 0], [1.0, 1.0, 1.0]]
+    ro = rec.copy()
+    ro.flags.writeable = False
+    packed = np.ascontiguousarray(rec[:, :3])
+    packed_ro = packed.copy()
+    packed_ro.flags.writeable = False
+    A, b, c = np.eye(3) * 10.0, np.full(3, float(MAP_KEY_OFFSET)), np.zeros(3)
+    counts = np.zeros(3, dtype=np.int64)
+    for pts in (ro[:, :3], rec[:, :3], packed, packed_ro):
+        for w, h, tile in ((2, 2, 2), (4, 1, 1)):
+            table = new_map_table(64, 32)
+            depth = np.empty((1, 2), dtype=np.float32)
+            _, n, _ = map_insert_tiles(pts, w, h, tile, 0, 2, 0.05, 1, 0, 0, A, b, c, 25.0, 1, 1, 0.0, *table, 0, 32,
+                                       depth, counts)
+    P = np.zeros((1, 3, 4))
+    P[0, :, :3] = np.eye(3)
+    intr = np.array([[1.0, 1.0, 0.5, 0.5]])
+    dims = np.array([[2, 2, 1, 2]], dtype=np.int64)
+    zm = np.full((1, 1, 2), 2.0, dtype=np.float32)
+    n = map_sweep(2, 1, 1.0, 5.0, np.zeros(3), 100.0, 0.1, np.eye(3), P, intr, dims, zm, 0.1, 3.0, *table, n, counts)
+    map_query(table[1], table[2], n, 0.1, np.eye(3), np.zeros(3), 100.0, np.ones(3), 0.0, 1.0, True)
+    table = map_rehash(*table, n, 128, 64)
+    n, _ = map_evict(0.5, 2, 1, *table, n)
+    if n:
+        map_delete(0, *table, n)
+    _WARM_MAP = time.perf_counter() - t0
+    return _WARM_MAP

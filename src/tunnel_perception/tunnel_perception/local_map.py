@@ -1,0 +1,423 @@
+"""The rolling local map of perception: DESIGN DOCSTRING (written below)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from tunnel_navigation.errors import InputError
+from tunnel_navigation.params import Param, ParamSet
+from tunnel_perception import kernels
+from tunnel_perception.cloud_ops import CloudView
+from tunnel_perception.voxel_cloud import GRID_ROTATION
+
+#: Pixel tiles of an organized cloud: each gets its own sample stride and free-space depth.
+TILE = 8
+#: The free-space tolerance along a ray grows with the incidence as 1 / cos, up to this factor.
+MAX_SECANT = 3.0
+#: The worst-case memory of a map (its table at ``max_voxels``) stays below this.
+MEMORY_BUDGET_BYTES = 200 * 2**20
+#: Bytes per hash slot (key, index) and per dense voxel (key; sums, count, stamp, frame).
+_SLOT_BYTES = 16
+_ROW_BYTES = 8 + 8 * kernels.ROW_WIDTH
+#: Initial hash slots (the table grows by 4x up to the size for max_voxels).
+_INITIAL_SLOTS = 1 << 16
+_GRID_TO_MAP = np.ascontiguousarray(GRID_ROTATION.T)
+
+
+def _slots_for(max_voxels: int) -> int:
+    """Hash slots of a full map: a power of two >= 2 max_voxels (load <= 1/2)."""
+    return 1 << (2 * max_voxels - 1).bit_length()
+
+
+def worst_case_bytes(max_voxels: int) -> int:
+    """The memory of a map holding ``max_voxels`` voxels (its largest table)."""
+    return _slots_for(max_voxels) * _SLOT_BYTES + max_voxels * _ROW_BYTES
+
+
+#: The largest max_voxels within MEMORY_BUDGET_BYTES.
+MAX_VOXELS_LIMIT = 1 << 21
+assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES < worst_case_bytes(MAX_VOXELS_LIMIT + 1)
+
+LOCAL_MAP_PARAMS = ParamSet(
+    "local map",
+    (
+        Param("voxel_size", 0.05, "voxel of the map (its centroids are W_s of step 1)", "m", greater_than=0.0),
+        Param("map_radius", 5.0, "voxels farther than this from the vehicle are dropped", "m", greater_than=0.0),
+        Param("map_horizon", 3.0, "voxels not seen for this long are dropped (0: the map is the latest frame)", "s",
+              at_least=0.0),
+        Param("map_max_voxels", 500_000, "hard cap on the voxels held (the oldest are evicted)", at_least=1,
+              at_most=MAX_VOXELS_LIMIT),
+        Param("map_sample_spacing", 0.5, "organized clouds are sampled so that samples lie at most this many voxels "
+              "apart on the surface (per-tile stride from the measured pixel footprint)", greater_than=0.0,
+              at_most=1.0),
+        Param("map_max_stride", TILE, "largest sample stride in pixels", choices=(1, 2, 4, 8)),
+        Param("map_interleave", 2, "each frame registers every n-th point of the sampling lattice per row and "
+              "column, in turn: n*n frames register all of it (1: every frame all; horizon 0 forces 1)",
+              at_least=1, at_most=4),
+        Param("map_free_space", True, "voxels that the newest frame sees through (or up to) are dropped"),
+        Param("map_free_space_tolerance", 0.15, "a voxel farther than this behind the surface the newest frame sees "
+              "(along the surface normal) is occluded, kept", "m", at_least=0.0),
+    ),
+)
+
+
+@dataclass(frozen=True)
+class LocalMapStats:
+    """Counts since the map was made (points are samples of the clouds)."""
+
+    frames: int = 0
+    points_added: int = 0
+    points_nonfinite: int = 0  # NaN / Inf
+    points_out_of_range: int = 0  # beyond the radius / the insert's max_range (or the key range)
+    expired_horizon: int = 0  # voxels not seen for horizon_s
+    expired_radius: int = 0  # voxels left behind farther than the radius
+    freed: int = 0  # voxels the newest frame showed as free space (or re-observed elsewhere)
+    evicted: int = 0  # voxels dropped by the max_voxels cap (oldest first)
+    truncated_frames: int = 0  # frames whose own voxels alone exceeded max_voxels (the rest dropped)
+    clears: int = 0
+
+
+def _pose(R: Any, t: Any) -> tuple[np.ndarray, np.ndarray]:
+    R = np.array(R, dtype=np.float64)  # a C-contiguous copy: the kernels' array type
+    t = np.array(t, dtype=np.float64)
+    if R.shape != (3, 3) or t.size != 3:
+        raise InputError(f"a pose is a (3, 3) rotation and a 3-vector, got shapes {R.shape} and {t.shape}")
+    t = t.reshape(3)
+    if not (np.isfinite(R).all() and np.isfinite(t).all()):
+        raise InputError("pose is not finite")
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
+        raise InputError("pose rotation is not a rotation matrix (orthonormal, det +1)")
+    return R, t
+
+
+def fit_pinhole(points: np.ndarray) -> np.ndarray | None:
+    """(fx, fy, cx, cy) of an organized (H, W, 3) cloud whose pixel (row v, column u) holds a
+    point on the pinhole ray ((u - cx) / fx, (v - cy) / fy, 1), fitted to its finite points (a
+    32 x 32 lattice); None when it is not such a cloud (a residual above 0.25 px, too few or
+    too clustered returns)."""
+    h, w = points.shape[:2]
+    sv, su = max(1, h // 32), max(1, w // 32)
+    sub = np.asarray(points[::sv, ::su], dtype=np.float64)
+    rows, cols = np.arange(0, h, sv)[:, None], np.arange(0, w, su)[None, :]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(sub).all(axis=2) & (sub[..., 2] > 1e-6)
+    if ok.sum() < 16:
+        return None
+    z = sub[..., 2][ok]
+    out = []
+    for ray, pix in ((sub[..., 0][ok] / z, np.broadcast_to(cols, ok.shape)[ok]),
+                     (sub[..., 1][ok] / z, np.broadcast_to(rows, ok.shape)[ok])):
+        if np.unique(pix).size < 4:
+            return None
+        design = np.column_stack([ray, np.ones_like(ray)])
+        (f, c), *_ = np.linalg.lstsq(design, pix.astype(np.float64), rcond=None)
+        if not (f > 0) or np.abs(design @ (f, c) - pix).max() > 0.25:
+            return None
+        out.append((f, c))
+    (fx, cx), (fy, cy) = out
+    return np.array([fx, fy, cx, cy])
+
+
+def _pinhole_holds(points: np.ndarray, intr: np.ndarray) -> bool:
+    """Whether a 5 x 5 lattice of the cloud's finite points reprojects within 0.5 px."""
+    h, w = points.shape[:2]
+    r = np.linspace(0, h - 1, 5).astype(np.intp)[:, None]
+    c = np.linspace(0, w - 1, 5).astype(np.intp)[None, :]
+    p = np.asarray(points[r, c], dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = np.isfinite(p).all(axis=2) & (p[..., 2] > 1e-6)
+        u = intr[0] * p[..., 0] / p[..., 2] + intr[2]
+        v = intr[1] * p[..., 1] / p[..., 2] + intr[3]
+    return bool(np.all(np.abs(u - c)[ok] <= 0.5) and np.all(np.abs(v - r)[ok] <= 0.5))
+
+
+@dataclass
+class _Carve:
+    """One view's evidence for the free-space test: where its optical frame is in the map,
+    its pinhole and the deepest return of each tile."""
+
+    P: np.ndarray  # (3, 4): grid coordinates -> its optical frame
+    intr: np.ndarray
+    dims: tuple[int, int, int, int]  # width, height, tiles across, tile
+    depth: np.ndarray  # (tiles, 2) float32: smallest and largest depth of each tile's returns
+
+
+class LocalMap:
+    """A bounded voxel map in the world frame ``map`` around the vehicle (module docstring)."""
+
+    def __init__(self, voxel_size: float = 0.05, radius: float = 5.0, horizon_s: float = 3.0,
+                 max_voxels: int = 500_000, *, sample_spacing: float = 0.5, max_stride: int = TILE,
+                 interleave: int = 2, free_space: bool = True, free_space_tolerance: float = 0.15):
+        p = LOCAL_MAP_PARAMS.validate({
+            "voxel_size": voxel_size, "map_radius": radius, "map_horizon": horizon_s, "map_max_voxels": max_voxels,
+            "map_sample_spacing": sample_spacing, "map_max_stride": max_stride, "map_interleave": interleave,
+            "map_free_space": free_space,
+            "map_free_space_tolerance": free_space_tolerance})
+        self.voxel = p["voxel_size"]
+        self.radius = p["map_radius"]
+        self.horizon_s = p["map_horizon"]
+        self.max_voxels = p["map_max_voxels"]
+        self.spacing = p["map_sample_spacing"] * self.voxel
+        self.max_stride = p["map_max_stride"]
+        self.interleave = 1 if self.horizon_s == 0 else p["map_interleave"]
+        self.free_space = p["map_free_space"]
+        self.tolerance = p["map_free_space_tolerance"]
+        self._slots_max = _slots_for(self.max_voxels)
+        cap = min(self._slots_max, _INITIAL_SLOTS)
+        self._table = kernels.new_map_table(cap, min(cap // 2, self.max_voxels))
+        self._n = 0
+        self._frame = 0
+        self._newest: float | None = None
+        self._last_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._intrinsics: dict[tuple, np.ndarray | None] = {}
+        self._counts = np.zeros(3, dtype=np.int64)  # scratch of the kernels
+        self._stats = LocalMapStats()
+        kernels.warm_up_local_map()
+
+    @staticmethod
+    def from_params(params: Mapping[str, Any] | None = None) -> LocalMap:
+        """A map from :data:`LOCAL_MAP_PARAMS` values (unknown names ignored: the perception set)."""
+        p = LOCAL_MAP_PARAMS.validate({k: v for k, v in (params or {}).items() if k in LOCAL_MAP_PARAMS.names})
+        return LocalMap(p["voxel_size"], p["map_radius"], p["map_horizon"], p["map_max_voxels"],
+                        sample_spacing=p["map_sample_spacing"], max_stride=p["map_max_stride"],
+                        interleave=p["map_interleave"],
+                        free_space=p["map_free_space"], free_space_tolerance=p["map_free_space_tolerance"])
+
+    # -- state -----------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def memory_bytes(self) -> int:
+        """Bytes of the map's arrays now."""
+        return int(sum(a.nbytes for a in self._table))
+
+    @property
+    def worst_case_bytes(self) -> int:
+        """Bytes of the map's arrays when it holds max_voxels (<= MEMORY_BUDGET_BYTES)."""
+        return worst_case_bytes(self.max_voxels)
+
+    @property
+    def stamp_span(self) -> tuple[float, float] | None:
+        """(oldest, newest) stamp of the voxels held; None when empty."""
+        if self._n == 0:
+            return None
+        st = self._table[2][:self._n, kernels.ROW_STAMP]
+        return float(st.min()), float(st.max())
+
+    @property
+    def stats(self) -> LocalMapStats:
+        return self._stats
+
+    @property
+    def last_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The pose (R_map_base, t_map_base) of the last insert (for :func:`pose_jump`)."""
+        return self._last_pose
+
+    @property
+    def newest_stamp(self) -> float | None:
+        return self._newest
+
+    def clear(self) -> None:
+        """Drop every voxel (e.g. on a relocalisation: :func:`pose_jump`)."""
+        self._table[0][:, 0] = kernels.EMPTY
+        self._n = 0
+        self._newest = None
+        self._last_pose = None
+        self._stats = replace(self._stats, clears=self._stats.clears + 1)
+
+    # -- insert ----------------------------------------------------------------------------
+
+    def insert(self, views: Sequence[CloudView], R_map_base: Any, t_map_base: Any, stamp: float,
+               max_range: float | None = None) -> int:
+        """Register one frame (the clouds of ``views``, taken at ``stamp``, the vehicle at pose
+        (R_map_base, t_map_base) at that stamp) and expire what it outdates. Points farther than
+        the radius (or ``max_range``) from the vehicle, and NaN/Inf, are dropped. Returns the
+        number of points added."""
+        R, t = _pose(R_map_base, t_map_base)
+        stamp = float(stamp)
+        if not math.isfinite(stamp):
+            raise InputError(f"frame stamp {stamp} is not finite")
+        reach = self.radius
+        if max_range is not None:
+            if not float(max_range) > 0:
+                raise InputError(f"max_range = {max_range} must be > 0")
+            reach = min(reach, float(max_range))
+        self._frame += 1
+        now = stamp if self._newest is None else max(self._newest, stamp)
+        counts = self._counts
+        counts[:] = 0
+        added, truncated = 0, False
+        carves: list[_Carve] = []
+        for view in views:
+            k, cut, carve = self._insert_view(view, R, t, stamp, reach)
+            added += k
+            truncated |= cut
+            if carve is not None:
+                carves.append(carve)
+        nonfinite, far = int(counts[0]), int(counts[1])
+        counts[:] = 0
+        self._n = kernels.map_sweep(self._frame, self.interleave ** 2, now, self.horizon_s, t, self.radius ** 2,
+                                    self.voxel, _GRID_TO_MAP, *self._carve_arrays(carves), self.tolerance,
+                                    MAX_SECANT, *self._table, self._n, counts)
+        s = self._stats
+        self._stats = replace(s, frames=s.frames + 1, points_added=s.points_added + added,
+                              points_nonfinite=s.points_nonfinite + nonfinite,
+                              points_out_of_range=s.points_out_of_range + far,
+                              expired_horizon=s.expired_horizon + int(counts[0]),
+                              expired_radius=s.expired_radius + int(counts[1]), freed=s.freed + int(counts[2]),
+                              truncated_frames=s.truncated_frames + int(truncated))
+        self._newest = now
+        self._last_pose = (R.copy(), t.copy())
+        return added
+
+    def _insert_view(self, view: CloudView, R: np.ndarray, t: np.ndarray, stamp: float,
+                     reach: float) -> tuple[int, bool, _Carve | None]:
+        pts = view.points
+        if pts.ndim not in (2, 3) or pts.shape[-1] < 3:
+            raise InputError(f"a cloud is (N, 3) or (H, W, 3), got shape {pts.shape}")
+        R_bo = np.asarray(view.R, dtype=np.float64)
+        t_bo = np.asarray(view.t, dtype=np.float64).reshape(3)
+        R_mo, t_mo = R @ R_bo, R @ t_bo + t
+        A = np.ascontiguousarray(GRID_ROTATION @ R_mo / self.voxel)
+        b = GRID_ROTATION @ t_mo / self.voxel + float(kernels.MAP_KEY_OFFSET)
+        c_cam = R_bo.T @ (-t_bo)  # the vehicle in the camera frame
+        organized = pts.ndim == 3 and min(pts.shape[:2]) > 1
+        if pts.dtype != np.float32 or not pts.dtype.isnative:
+            pts = pts.astype(np.float32)
+        if organized:
+            h, w = pts.shape[:2]
+            flat, tile = pts.reshape(h * w, -1)[:, :3], TILE
+        else:
+            flat = pts.reshape(-1, pts.shape[-1])[:, :3]
+            h, w, tile = 1, flat.shape[0], 1
+        tw, th = -(-w // tile), -(-h // tile)
+        n_tiles = tw * th
+        depth = np.empty((n_tiles if organized else 1, 2), dtype=np.float32)
+        added, start, truncated = 0, 0, False
+        cycle = self.interleave ** 2
+        phase = (self._frame - 1) % cycle
+        phase_r, phase_c = phase % self.interleave, (phase // self.interleave + phase) % self.interleave
+        stride = self.max_stride if organized else 1
+        while start < n_tiles:
+            start, self._n, k = kernels.map_insert_tiles(
+                flat, w, h, tile, start, stride, self.spacing, self.interleave if organized else 1, phase_r, phase_c,
+                A, b, c_cam, reach * reach, self._frame, self._frame - phase, stamp, *self._table, self._n,
+                self._table[1].size, depth, self._counts)
+            added += k
+            if start < n_tiles and not (self._grow() or self._evict(tile * tile)):
+                truncated = True  # the frame alone fills the map: its remaining tiles are dropped
+                depth[start:] = np.nan
+                break
+        carve = None
+        if organized and self.free_space:
+            intr = self._pinhole(view, pts)
+            if intr is not None:
+                R_om = R_mo.T  # grid q -> optical: R_om (G^T q - t_mo)
+                P = np.hstack([R_om @ _GRID_TO_MAP, -(R_om @ t_mo)[:, None]])
+                carve = _Carve(P, intr, (w, h, tw, tile), depth)
+        return added, truncated, carve
+
+    def _pinhole(self, view: CloudView, pts: np.ndarray) -> np.ndarray | None:
+        """The view's pinhole (fitted once per camera, checked every frame)."""
+        key = (pts.shape[:2], np.asarray(view.R, dtype=np.float64).tobytes(),
+               np.asarray(view.t, dtype=np.float64).tobytes())
+        intr = self._intrinsics.get(key)
+        if intr is None or not _pinhole_holds(pts, intr):
+            intr = fit_pinhole(pts)
+            self._intrinsics[key] = intr
+        return intr
+
+    def _carve_arrays(self, carves: list[_Carve]) -> tuple[np.ndarray, ...]:
+        v = len(carves)
+        tiles = max((c.depth.shape[0] for c in carves), default=1)
+        P = np.empty((v, 3, 4))
+        intr = np.empty((v, 4))
+        dims = np.empty((v, 4), dtype=np.int64)
+        depth = np.full((v, tiles, 2), np.nan, dtype=np.float32)
+        for i, c in enumerate(carves):
+            P[i], intr[i], dims[i] = c.P, c.intr, c.dims
+            depth[i, :c.depth.shape[0]] = c.depth
+        return P, intr, dims, depth
+
+    def _grow(self) -> bool:
+        """A larger table (x4 slots, at most the size for max_voxels); False when at that size."""
+        rows = self._table[1].size
+        if rows >= self.max_voxels:
+            return False
+        cap = min(self._slots_max, 4 * self._table[0].shape[0])
+        self._table = kernels.map_rehash(*self._table, self._n, cap, min(cap // 2, self.max_voxels))
+        return True
+
+    def _evict(self, need: int) -> bool:
+        """Evict the oldest voxels not of the current frame (a batch of max(need, 1/16 of the cap));
+        False when there are none."""
+        n = self._n
+        rows = self._table[2][:n]
+        old = rows[rows[:, kernels.ROW_FRAME] != self._frame, kernels.ROW_STAMP]
+        if old.size == 0:
+            return False
+        k = min(old.size, max(need, self.max_voxels // 16))
+        threshold = float(np.partition(old, k - 1)[k - 1])
+        self._n, deleted = kernels.map_evict(threshold, self._frame, k, *self._table, self._n)
+        self._stats = replace(self._stats, evicted=self._stats.evicted + deleted)
+        return deleted > 0
+
+    # -- query -----------------------------------------------------------------------------
+
+    def cloud(self, R_map_base: Any, t_map_base: Any, max_range: float,
+              heading: np.ndarray | None = None, band: tuple[float, float] | None = None) -> np.ndarray:
+        """(N, 3) float64 voxel centroids in base_link for the vehicle at (R_map_base,
+        t_map_base), within ``max_range`` of it and, with ``heading`` F (base_link) and
+        ``band`` = (lo, hi), with a distance p . F ahead in [lo, hi]."""
+        R, t = _pose(R_map_base, t_map_base)
+        if not float(max_range) >= 0:
+            raise InputError(f"max_range = {max_range} must be >= 0")
+        if (heading is None) != (band is None):
+            raise InputError("the band crop needs both heading and band")
+        F = np.zeros(3)
+        lo = hi = 0.0
+        if heading is not None and band is not None:
+            F = np.asarray(heading, dtype=np.float64).reshape(3)
+            norm = float(np.linalg.norm(F))
+            if not (math.isfinite(norm) and norm > 1e-9):
+                raise InputError(f"heading {F.tolist()} must be a finite non-zero vector")
+            F = F / norm
+            lo, hi = float(band[0]), float(band[1])
+            if not lo <= hi:
+                raise InputError(f"band ({lo:g}, {hi:g}) needs lo <= hi")
+        M = np.ascontiguousarray(R.T @ _GRID_TO_MAP)
+        o = -(R.T @ t)
+        return kernels.map_query(self._table[1], self._table[2], self._n, self.voxel, M, o, float(max_range) ** 2, F,
+                                 lo, hi, heading is not None)
+
+
+def pose_jump(prev_pose: tuple[Any, Any], pose: tuple[Any, Any], dt: float, max_speed: float, max_rate: float, *,
+              position_slack: float = 0.05, angle_slack: float = 0.05) -> str | None:
+    """Why ``pose`` cannot follow ``prev_pose`` after ``dt`` seconds by motion (at most
+    ``max_speed`` m/s and ``max_rate`` rad/s, plus the slacks for pose noise), or None when it
+    can: a relocalisation (or a clock reset) after which the caller clears the map. Poses are
+    (R_map_base, t_map_base)."""
+    R0, t0 = (np.asarray(x, dtype=np.float64) for x in prev_pose)
+    R1, t1 = (np.asarray(x, dtype=np.float64) for x in pose)
+    if not all(np.isfinite(a).all() for a in (R0, t0, R1, t1)):
+        return "pose is not finite"
+    if not math.isfinite(dt) or dt < 0:
+        return f"time went backwards (dt = {dt:.3f} s)"
+    moved = float(np.linalg.norm(t1.reshape(3) - t0.reshape(3)))
+    allowed = max_speed * dt + position_slack
+    if moved > allowed:
+        return (f"position jumped {moved:.2f} m in {dt:.3f} s (motion explains <= {allowed:.2f} m at "
+                f"{max_speed:g} m/s)")
+    turned = math.acos(max(-1.0, min(1.0, (float(np.trace(R0.T @ R1)) - 1.0) / 2.0)))
+    allowed = max_rate * dt + angle_slack
+    if turned > allowed:
+        return (f"attitude jumped {math.degrees(turned):.1f} deg in {dt:.3f} s (motion explains <= "
+                f"{math.degrees(allowed):.1f} deg at {max_rate:g} rad/s)")
+    return None
