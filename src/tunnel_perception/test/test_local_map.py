@@ -302,11 +302,17 @@ def test_the_voxel_cap_evicts_the_oldest_first():
 
 
 def test_a_frame_larger_than_the_cap_is_truncated():
-    tiny = LocalMap(0.05, 6.0, 100.0, max_voxels=500)
+    """A frame with more voxels than the cap fills it (its voxels or its bricks, max_voxels // 8)
+    and drops the rest; the next frame evicts the older one first."""
+    tiny = LocalMap(0.05, 6.0, 100.0, max_voxels=4000)
+
+    def full() -> bool:
+        return len(tiny) == 4000 or tiny.bricks == 4000 // 8
+
     tiny.insert([render(np.eye(3), np.zeros(3))], np.eye(3), np.zeros(3), 0.0)
-    assert 500 - 8 * 8 < len(tiny) <= 500 and tiny.stats.truncated_frames == 1  # stops before a tile that may not fit
-    tiny.insert([render(rot(yaw=1.0), np.zeros(3))], rot(yaw=1.0), np.zeros(3), 1.0)  # the old frame goes first
-    assert 500 - 8 * 8 < len(tiny) <= 500 and tiny.stats.truncated_frames == 2 and tiny.stamp_span == (1.0, 1.0)
+    assert full() and len(tiny) <= 4000 and tiny.stats.truncated_frames == 1
+    tiny.insert([render(rot(yaw=math.pi), np.zeros(3))], rot(yaw=math.pi), np.zeros(3), 1.0)  # looking back
+    assert full() and tiny.stats.truncated_frames == 2 and tiny.stamp_span == (1.0, 1.0)
 
 
 def test_horizon_zero_holds_exactly_the_latest_frame():
@@ -329,7 +335,7 @@ def test_horizon_zero_holds_exactly_the_latest_frame():
     inv = inv.ravel()
     cells = np.stack([np.bincount(inv, weights=q[:, a]) for a in range(3)], axis=1) / np.bincount(inv)[:, None]
     ref = ((cells * 0.05) @ GRID_ROTATION - t) @ R  # grid -> map -> base_link
-    np.testing.assert_allclose(sorted_rows(every.cloud(R, t, 10.0)), sorted_rows(ref), atol=1e-9)
+    np.testing.assert_allclose(sorted_rows(every.cloud(R, t, 10.0)), sorted_rows(ref), atol=1e-7)  # float32 sums
 
 
 # -- input handling -----------------------------------------------------------------------------
@@ -350,7 +356,7 @@ def test_nan_and_inf_points_are_dropped_and_counted():
     listed.insert([CloudView(img[finite], view.R, view.t)], R, t, 0.0)
     assert organized.stats.points_nonfinite == np.count_nonzero(~finite)
     np.testing.assert_allclose(sorted_rows(organized.cloud(R, t, 10.0)), sorted_rows(listed.cloud(R, t, 10.0)),
-                               atol=1e-12)
+                               atol=1e-7)
 
 
 def test_point_layouts_give_the_same_map():
@@ -393,7 +399,7 @@ def test_the_stride_rule_keeps_the_occupied_voxels():
                              LocalMap(0.05, 5.0, 10.0, interleave=1, **kw), LocalMap(0.05, 5.0, 10.0, **kw))
     n_every = every.insert([view], R, t, 0.0)
     n_strided = strided.insert([view], R, t, 0.0)
-    n_inter = sum(inter.insert([view], R, t, 0.1 * i) for i in range(4))
+    n_inter = sum(inter.insert([view], R, t, 0.1 * i) for i in range(inter.interleave ** 2))  # one cycle
     assert n_strided < 0.45 * n_every and n_inter == n_strided
     full = voxel_index(to_map(every.cloud(R, t, 10.0), R, t), 0.05)
     for lmap in (strided, inter):
@@ -471,24 +477,28 @@ def test_pose_jump_detects_what_motion_cannot_explain():
 
 # -- the compiled table -------------------------------------------------------------------------
 
-def test_the_hash_table_stays_consistent_through_deletions():
+def test_the_brick_table_stays_consistent_through_deletions():
     """Random clouds, a small cap and a short horizon: many insertions, evictions and expiries
-    (backward-shift deletion, rows moved); every occupied slot points at a row with its key and
-    every row's key is found by probing."""
+    (backward-shift deletion of bricks, bricks moved); every occupied slot points at a brick with
+    its key, every brick's key is found by probing, and the voxel counts add up."""
     rng = np.random.default_rng(9)
-    lmap = LocalMap(0.1, 3.0, 0.35, max_voxels=8000, interleave=1)
+    lmap = LocalMap(0.1, 3.0, 0.35, max_voxels=6000, interleave=1)
     for i in range(40):
         pts = rng.normal(scale=1.2, size=(rng.integers(200, 3000), 3)).astype(np.float32)
         t = np.array([0.1 * i, 0.0, 0.0])
         lmap.insert([CloudView(pts, np.eye(3), np.zeros(3))], np.eye(3), t, 0.1 * i)
-        slots, dkeys, _ = lmap._table
-        n = len(lmap)
-        occupied = slots[:, 0] >= 0
-        assert np.count_nonzero(occupied) == n <= 8000
-        np.testing.assert_array_equal(dkeys[slots[occupied, 1]], slots[occupied, 0])
-        mask = slots.shape[0] - 1
-        for key in dkeys[:n]:
-            assert slots[kernels._map_slot(slots, key, mask), 0] == key
+        bslots, bkeys, bcount, _, _, vsum, _, bmask = lmap._table
+        nb = lmap.bricks
+        occupied = bslots[:, 0] >= 0
+        assert np.count_nonzero(occupied) == nb <= 6000 // 8
+        np.testing.assert_array_equal(bkeys[bslots[occupied, 1]], bslots[occupied, 0])
+        mask = bslots.shape[0] - 1
+        for key in bkeys[:nb]:
+            assert bslots[kernels._map_slot(bslots, key, mask), 0] == key
+        np.testing.assert_array_equal(bcount[:nb], np.count_nonzero(vsum[:nb, :, 3], axis=1))
+        bits = (bmask[:nb, None] >> np.arange(64)) & 1
+        np.testing.assert_array_equal(bits.astype(bool), vsum[:nb, :, 3] != 0)
+        assert len(lmap) == bcount[:nb].sum() <= 6000 and bcount[:nb].min() > 0
     st = lmap.stats
     assert st.evicted > 0 and st.expired_horizon > 0 and st.expired_radius > 0
 

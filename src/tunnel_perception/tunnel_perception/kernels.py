@@ -493,25 +493,50 @@ def warm_up() -> float:
 
 # -- the rolling local map (tunnel_perception.local_map) ------------------------------------
 #
-# The map's table is the one above reshaped so that a lookup touches two cache lines instead
-# of four (the map registers every frame, not only the regions steps 3-7 read):
+# The map registers whole frames every cycle and deletes voxels (expiry, free space, the cap),
+# so it keeps its voxels in bricks of BRICK^3 voxels (the voxel hashing of Niessner et al.,
+# 2013): a lookup is one probe of a small hash of bricks (a few hundred kB, cache resident)
+# and the voxels of a brick lie together, so the neighbouring voxels a camera row meets share
+# cache lines, and whole bricks are culled by their bounds (range, band, view) in the sweeps.
+# The table (``table`` tuple, all arrays sized for the caps at construction):
 #
-# - ``slots`` (cap, 2) int64: the open-addressing hash of :func:`_slot` (the same hash, linear
-#   probing, EMPTY = -1), key and dense index side by side;
-# - ``dkeys`` (rows,) int64 and ``drow`` (rows, 6) float64: the voxels, dense: key; offset sums
-#   (in voxels, as above) and point count, then the stamp and the number of the frame that
-#   last saw the voxel. The first ``n`` rows are occupied; the hash is at most half full.
+# - ``bslots`` (bcap, 2) int64: open-addressing hash brick key -> brick index (the hash of
+#   :func:`_slot`, linear probing, EMPTY = -1, load <= 1/2, backward-shift deletion);
+# - per brick (dense, the first ``state[0]``; a deleted brick takes the last one's place):
+#   ``bkeys`` int64 key, ``bcount`` int32 occupied voxels, ``bmin`` int32 a lower bound of the
+#   frames its voxels were last met in, ``blast`` int32 the last frame that met it, ``bmask``
+#   int64 its occupied voxels (bit lv; the loops over a brick's voxels run over these bits
+#   only: a test per slot mispredicts every other time);
+# - per voxel: ``vsum`` (bricks, BRICK_VOXELS, 4) float32 offset sums (in voxels, from the
+#   voxel's corner) and point count (0: empty), ``vframe`` (bricks, BRICK_VOXELS) int32 the
+#   frame that last met it (its stamp: the map's ring of frame stamps).
 #
-# Keys are absolute, MAP_BITS bits per axis: the grid index plus MAP_KEY_OFFSET, so a voxel
-# keeps its key wherever the vehicle goes. Voxels are deleted (expiry, eviction, free space):
-# the slot by backward-shift deletion (no tombstones: probe runs never degrade), the dense row
-# by moving the last row into it.
+# Keys are absolute: a voxel's grid index plus MAP_KEY_OFFSET, MAP_BITS bits per axis, so a
+# voxel keeps its key wherever the vehicle goes; a brick is the index >> BRICK_BITS.
+# ``state`` (2,) int64: bricks and voxels in use.
 
-#: Bits per axis of a local-map voxel key, and the key of grid index 0 (keys stay >= 0).
+#: Bits per axis of a voxel index (offset by MAP_KEY_OFFSET: indices stay >= 0).
 MAP_BITS = 21
 MAP_KEY_OFFSET = 1 << (MAP_BITS - 1)
-#: Columns of a local-map row.
-ROW_SUMS, ROW_COUNT, ROW_STAMP, ROW_FRAME, ROW_WIDTH = 0, 3, 4, 5, 6
+BRICK_BITS = 2
+BRICK = 1 << BRICK_BITS
+BRICK_VOXELS = BRICK ** 3
+_BB = MAP_BITS - BRICK_BITS  # bits per axis of a brick key
+_LOW = BRICK - 1
+#: Direct-mapped cache of the bricks met recently in an insert (a power of two).
+BRICK_CACHE = 64
+# the lowest set bit of an int64 by de Bruijn multiplication: _CTZ[((m & -m) * _DEBRUIJN) >> 58 & 63]
+_DEBRUIJN = 0x03F79D71B4CB0A89
+_CTZ = np.zeros(64, dtype=np.int64)
+for _i in range(64):
+    _CTZ[(((1 << _i) * _DEBRUIJN) & (2**64 - 1)) >> 58] = _i
+assert sorted(_CTZ.tolist()) == list(range(64))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _lowest_bit(m):
+    """The index of the lowest set bit of the int64 m != 0."""
+    return _CTZ[(((m & -m) * np.int64(_DEBRUIJN)) >> 58) & 63]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -523,7 +548,7 @@ def _home(key, mask):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _map_slot(slots, key, mask):
-    """:func:`_slot` on the map's (cap, 2) slots."""
+    """:func:`_slot` on (cap, 2) slots of key and index."""
     i = _home(key, mask)
     while True:
         k = slots[i, 0]
@@ -533,41 +558,43 @@ def _map_slot(slots, key, mask):
 
 
 @numba.njit(cache=True, nogil=True)
-def map_delete(v, slots, dkeys, drow, n):
-    """Delete dense voxel ``v`` of the ``n`` occupied ones: its slot by backward-shift deletion
-    (each later key of the probe run whose home allows it moves up), then the last dense row
-    moves into row v (its slot re-pointed). Returns n - 1."""
-    mask = slots.shape[0] - 1
-    i = _map_slot(slots, dkeys[v], mask)
+def map_delete_brick(b, table, state):
+    """Delete brick ``b`` and its voxels: its slot by backward-shift deletion (each later key of
+    the probe run whose home allows it moves up), then the last brick moves into its place."""
+    bslots, bkeys, bcount, bmin, blast, vsum, vframe, bmask = table
+    mask = bslots.shape[0] - 1
+    i = _map_slot(bslots, bkeys[b], mask)
     j = i
     while True:
         j = (j + 1) & mask
-        k = slots[j, 0]
+        k = bslots[j, 0]
         if k == EMPTY:
             break
         home = _home(k, mask)
         # the key at j may fill slot i unless its home lies cyclically in (i, j]
         if (j > i and (home <= i or home > j)) or (j < i and home <= i and home > j):
-            slots[i, 0] = k
-            slots[i, 1] = slots[j, 1]
+            bslots[i, 0] = k
+            bslots[i, 1] = bslots[j, 1]
             i = j
-    slots[i, 0] = EMPTY
-    last = n - 1
-    if v != last:
-        key = dkeys[last]
-        slots[_map_slot(slots, key, mask), 1] = v
-        dkeys[v] = key
-        for a in range(ROW_WIDTH):
-            drow[v, a] = drow[last, a]
-    return last
+    bslots[i, 0] = EMPTY
+    state[1] -= bcount[b]
+    last = state[0] - 1
+    if b != last:
+        key = bkeys[last]
+        bslots[_map_slot(bslots, key, mask), 1] = b
+        bkeys[b], bcount[b], bmin[b], blast[b], bmask[b] = key, bcount[last], bmin[last], blast[last], bmask[last]
+        vsum[b] = vsum[last]
+        vframe[b] = vframe[last]
+    state[0] = last
 
 
 @numba.njit(cache=True, nogil=True)
-def map_insert_tiles(pts, w, h, tile, start, max_stride, spacing, interleave, phase_r, phase_c, A, b, c, r2, frame,
-                     cycle_start, stamp, slots, dkeys, drow, n, limit, depth, counts):
+def map_insert_tiles(pts, w, h, tile, start, resume, max_stride, spacing, interleave, phase_r, phase_c, A, b, c, r2,
+                     frame, cycle_start, table, state, max_voxels, depth, counts):
     """Register the points of an h x w image (camera frame, float32, any strides; an
     unorganized cloud is a 1 x N image with ``tile`` 1) into the local map, tile by tile
-    (``tile`` x ``tile`` pixels, row-major, from tile ``start``).
+    (``tile`` x ``tile`` pixels, row-major, from tile ``start``, whose pixels before
+    ``resume`` were registered already).
 
     Sampling (organized): each tile gets a stride s, the largest power of two <= max_stride
     with s * d <= ``spacing`` (metres), d its pixel footprint measured from its four corner
@@ -580,32 +607,33 @@ def map_insert_tiles(pts, w, h, tile, start, max_stride, spacing, interleave, ph
     from c (camera frame), NaN/Inf, or outside the key range are skipped and counted
     (counts[0]: not finite, counts[1]: out of range). A voxel met for the first time since
     frame ``cycle_start`` restarts its sums (the revisit rule of
-    :mod:`tunnel_perception.local_map`); every voxel met takes this ``frame`` and ``stamp``.
+    :mod:`tunnel_perception.local_map`); every voxel met takes this ``frame``.
 
     depth[tile] receives the smallest and largest depth (z) of the tile's finite corners and
     samples, at any range (NaN: none), for the free-space test of :func:`map_sweep`; tile 1
     (unorganized) records none.
 
-    Stops before a tile that could take the map past ``limit`` voxels; returns (next tile,
-    occupied voxels, points added)."""
-    mask = slots.shape[0] - 1
+    Stops at the first point that needs a brick or a voxel beyond the table or ``max_voxels``;
+    returns (tile, pixel to resume at (0: the tile's start), points added)."""
+    bslots, bkeys, bcount, bmin, blast, vsum, vframe, bmask = table
+    mask = bslots.shape[0] - 1
+    max_bricks = bkeys.size
     tw = (w + tile - 1) // tile
     n_tiles = tw * ((h + tile - 1) // tile)
-    top = (1 << MAP_BITS) - 1
+    lim = np.float64(1 << MAP_BITS)
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = (A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2],
                                                    A[2, 0], A[2, 1], A[2, 2])
     b0, b1, b2 = b[0], b[1], b[2]
     c0, c1, c2 = c[0], c[1], c[2]
-    lim = np.float64(top + 1)
-    fframe, fcycle = np.float64(frame), np.float64(cycle_start)
-    # the direct-mapped voxel cache of accumulate_image_blocks (same lines, same flush)
-    ckeys = np.full(CACHE_LINES, EMPTY, dtype=np.int64)
-    cvox = np.zeros(CACHE_LINES, dtype=np.int64)
-    cacc = np.zeros(CACHE_LINES * 4)
+    fr = np.int32(frame)
+    ckey = np.full(BRICK_CACHE, EMPTY, dtype=np.int64)
+    cbrick = np.zeros(BRICK_CACHE, dtype=np.int64)
+    nb, nv = state[0], state[1]
     added = 0
     j = start
-    while j < n_tiles and n + tile * tile <= limit:
+    while j < n_tiles:
         r0, q0 = (j // tw) * tile, (j % tw) * tile
+        skip = resume if j == start else 0
         j += 1
         s = 1
         zt, zlo = -np.inf, np.inf
@@ -640,6 +668,11 @@ def map_insert_tiles(pts, w, h, tile, start, max_stride, spacing, interleave, ph
                 x = np.float64(pts[p, 0])
                 y = np.float64(pts[p, 1])
                 z = np.float64(pts[p, 2])
+                if p < skip:  # registered before the last stop: only the tile's depths
+                    if np.isfinite(x + y + z):
+                        zt = max(zt, z)
+                        zlo = min(zlo, z)
+                    continue
                 dx, dy, dz = x - c0, y - c1, z - c2
                 d2 = dx * dx + dy * dy + dz * dz
                 if not (d2 <= r2):  # NaN / Inf / far
@@ -659,178 +692,341 @@ def map_insert_tiles(pts, w, h, tile, start, max_stride, spacing, interleave, ph
                     counts[1] += 1
                     continue
                 i0, i1, i2 = np.int64(u0), np.int64(u1), np.int64(u2)  # u >= 0: truncation is floor
-                key = (i0 << (2 * MAP_BITS)) | (i1 << MAP_BITS) | i2
-                line = (i0 * 7 + i1 * 3 + i2) & (CACHE_LINES - 1)
-                if ckeys[line] != key:
-                    if ckeys[line] != EMPTY:
-                        _flush_line(cacc, cvox, line, drow)
-                    sl = _map_slot(slots, key, mask)
-                    if slots[sl, 0] == EMPTY:
-                        slots[sl, 0] = key
-                        slots[sl, 1] = n
-                        dkeys[n] = key
-                        drow[n, ROW_FRAME] = -1.0  # restarted just below
-                        n += 1
-                    v = slots[sl, 1]
-                    if drow[v, ROW_FRAME] < fcycle:  # first met in this cycle: its points replace the old ones
-                        drow[v, 0] = 0.0
-                        drow[v, 1] = 0.0
-                        drow[v, 2] = 0.0
-                        drow[v, ROW_COUNT] = 0.0
-                    drow[v, ROW_STAMP] = stamp
-                    drow[v, ROW_FRAME] = fframe
-                    ckeys[line] = key
-                    cvox[line] = v
-                q = 4 * line
-                cacc[q] += u0 - np.float64(i0)
-                cacc[q + 1] += u1 - np.float64(i1)
-                cacc[q + 2] += u2 - np.float64(i2)
-                cacc[q + 3] += 1.0
+                k0, k1, k2 = i0 >> BRICK_BITS, i1 >> BRICK_BITS, i2 >> BRICK_BITS
+                key = (k0 << (2 * _BB)) | (k1 << _BB) | k2
+                line = (k0 * 7 + k1 * 3 + k2) & (BRICK_CACHE - 1)
+                if ckey[line] != key:
+                    sl = _map_slot(bslots, key, mask)
+                    if bslots[sl, 0] == EMPTY:
+                        if nb >= max_bricks:  # full: resume here after an eviction
+                            state[0], state[1] = nb, nv
+                            return j - 1, p, added
+                        bslots[sl, 0] = key
+                        bslots[sl, 1] = nb
+                        bkeys[nb] = key
+                        bcount[nb] = 0
+                        bmask[nb] = 0
+                        bmin[nb] = fr
+                        vsum[nb, :, 3] = 0.0
+                        nb += 1
+                    bi = bslots[sl, 1]
+                    blast[bi] = fr
+                    ckey[line] = key
+                    cbrick[line] = bi
+                bi = cbrick[line]
+                lv = ((i0 & _LOW) << (2 * BRICK_BITS)) | ((i1 & _LOW) << BRICK_BITS) | (i2 & _LOW)
+                if vsum[bi, lv, 3] == 0.0 or vframe[bi, lv] < cycle_start:
+                    if vsum[bi, lv, 3] == 0.0:  # a new voxel
+                        if nv >= max_voxels:
+                            state[0], state[1] = nb, nv
+                            return j - 1, p, added
+                        bcount[bi] += 1
+                        bmask[bi] |= np.int64(1) << lv
+                        nv += 1
+                    vsum[bi, lv, 0] = 0.0  # first met in this cycle: its points replace the old ones
+                    vsum[bi, lv, 1] = 0.0
+                    vsum[bi, lv, 2] = 0.0
+                    vsum[bi, lv, 3] = 0.0
+                vframe[bi, lv] = fr
+                vsum[bi, lv, 0] += np.float32(u0 - np.float64(i0))
+                vsum[bi, lv, 1] += np.float32(u1 - np.float64(i1))
+                vsum[bi, lv, 2] += np.float32(u2 - np.float64(i2))
+                vsum[bi, lv, 3] += np.float32(1.0)
                 added += 1
         if tile > 1:
             ok = zlo > 0.0 and zt >= zlo
             depth[j - 1, 0] = zlo if ok else np.nan
             depth[j - 1, 1] = zt if ok else np.nan
-    for line in range(CACHE_LINES):
-        if ckeys[line] != EMPTY:
-            _flush_line(cacc, cvox, line, drow)
-    return j, n, added
+    state[0], state[1] = nb, nv
+    return j, 0, added
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _grid_centroid(key, drow, v, voxel):
-    """Voxel v's centroid in grid coordinates (metres)."""
-    top = (1 << MAP_BITS) - 1
-    inv = 1.0 / drow[v, ROW_COUNT]
-    return ((np.float64((key >> (2 * MAP_BITS)) - MAP_KEY_OFFSET) + drow[v, 0] * inv) * voxel,
-            (np.float64(((key >> MAP_BITS) & top) - MAP_KEY_OFFSET) + drow[v, 1] * inv) * voxel,
-            (np.float64((key & top) - MAP_KEY_OFFSET) + drow[v, 2] * inv) * voxel)
+def _brick_corner(key, voxel):
+    """Grid coordinates (metres) of a brick's lowest corner."""
+    top = (1 << _BB) - 1
+    return ((np.float64((key >> (2 * _BB)) << BRICK_BITS) - MAP_KEY_OFFSET) * voxel,
+            (np.float64(((key >> _BB) & top) << BRICK_BITS) - MAP_KEY_OFFSET) * voxel,
+            (np.float64((key & top) << BRICK_BITS) - MAP_KEY_OFFSET) * voxel)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _voxel_centroid(vsum, bi, lv, g0, g1, g2, voxel):
+    """Grid coordinates of voxel lv of brick bi (its corner at g)."""
+    inv = 1.0 / np.float64(vsum[bi, lv, 3])
+    return (g0 + (np.float64(lv >> (2 * BRICK_BITS)) + np.float64(vsum[bi, lv, 0]) * inv) * voxel,
+            g1 + (np.float64((lv >> BRICK_BITS) & _LOW) + np.float64(vsum[bi, lv, 1]) * inv) * voxel,
+            g2 + (np.float64(lv & _LOW) + np.float64(vsum[bi, lv, 2]) * inv) * voxel)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _expired(f, frame, ring, now, horizon):
+    """Whether a voxel last met in frame f is older than the horizon (ring: stamps by frame)."""
+    if horizon == 0.0:
+        return f != frame
+    if frame - f >= ring.size:
+        return True
+    return now - ring[f & (ring.size - 1)] > horizon
 
 
 @numba.njit(cache=True, nogil=True)
-def map_sweep(frame, stale_frames, now, horizon, centre, r2, voxel, G, P, intr, dims, depth, tol, max_sec, slots,
-              dkeys, drow, n, counts):
+def map_sweep(frame, stale_frames, ring, now, horizon, centre, r2, voxel, G, P, intr, dims, depth, tol, max_sec, table,
+              state, counts):
     """Expiry and free space after a frame was registered, over every voxel it did not meet:
     deleted when older than ``horizon`` seconds at ``now`` (``horizon`` 0: always; counts[0]),
-    when its centroid lies farther than sqrt(r2) from ``centre`` (counts[1]), or when one of the
-    frame's views shows that what it held is gone or was re-observed elsewhere (counts[2]): not
-    met for ``stale_frames`` frames (a full sampling cycle) and, in view k, not deeper than
-    the deepest return of the tile it projects onto plus ``tol`` / cos(incidence). The
-    incidence comes from the tile's depth span: tan = (zmax - zmin) fx / (tile zmin), the
-    secant capped at ``max_sec`` (a tile across a depth edge has a huge span). View k: P[k]
-    (3, 4) maps grid coordinates to its optical frame, intr[k] = fx, fy, cx, cy, dims[k] =
-    width, height, tiles across, tile size, depth[k] the tiles' (zmin, zmax) (NaN: no return,
-    no evidence). Deeper voxels are occluded and kept. G: grid -> map (for the radius).
-    Returns the occupied count."""
-    ex, ey, ez = centre[0], centre[1], centre[2]
-    fframe = np.float64(frame)
-    for v in range(n - 1, -1, -1):
-        f = drow[v, ROW_FRAME]
-        if f == fframe:
+    when its centroid lies farther than sqrt(r2) from ``centre`` (map; counts[1]), or when one
+    of the frame's views shows that what it held is gone or was re-observed elsewhere
+    (counts[2]): not met for ``stale_frames`` frames (a full sampling cycle) and, in view k,
+    not deeper than the deepest return of the tile it projects onto plus ``tol`` /
+    cos(incidence). The incidence comes from the tile's depth span: tan = (zmax - zmin) fx /
+    (tile zmin), the secant capped at ``max_sec`` (a tile across a depth edge has a huge span).
+    View k: P[k] (3, 4) maps grid coordinates to its optical frame, intr[k] = fx, fy, cx, cy,
+    dims[k] = width, height, tiles across, tile size, depth[k] the tiles' (zmin, zmax) (NaN: no
+    return, no evidence). Deeper voxels are occluded and kept. G: grid -> map.
+
+    Whole bricks are passed over when their bounds rule every test out (all within the
+    radius, none older than the horizon (``bmin``), none unmet for a cycle or out of view)."""
+    bkeys, bcount, bmin, vsum, vframe, bmask = table[1], table[2], table[3], table[5], table[6], table[7]
+    fr = np.int32(frame)
+    half = 0.5 * BRICK * voxel
+    reach = np.sqrt(3.0) * half  # brick centre to corner
+    radius = np.sqrt(r2)
+    for bi in range(state[0] - 1, -1, -1):
+        g0, g1, g2 = _brick_corner(bkeys[bi], voxel)
+        m0, m1, m2 = g0 + half, g1 + half, g2 + half
+        x = G[0, 0] * m0 + G[0, 1] * m1 + G[0, 2] * m2 - centre[0]
+        y = G[1, 0] * m0 + G[1, 1] * m1 + G[1, 2] * m2 - centre[1]
+        z = G[2, 0] * m0 + G[2, 1] * m1 + G[2, 2] * m2 - centre[2]
+        dist = np.sqrt(x * x + y * y + z * z)
+        if dist - reach > radius:
+            counts[1] += bcount[bi]
+            map_delete_brick(bi, table, state)
             continue
-        if horizon == 0.0 or now - drow[v, ROW_STAMP] > horizon:
-            n = map_delete(v, slots, dkeys, drow, n)
-            counts[0] += 1
+        far = dist + reach > radius
+        old = _expired(bmin[bi], fr, ring, now, horizon)
+        carve = False
+        if fr - bmin[bi] >= stale_frames:
+            for k in range(P.shape[0]):
+                oz = P[k, 2, 0] * m0 + P[k, 2, 1] * m1 + P[k, 2, 2] * m2 + P[k, 2, 3]
+                if oz + reach <= 0.0:
+                    continue
+                if oz - reach <= 1e-3:  # around the camera: maybe in view
+                    carve = True
+                    break
+                ox = P[k, 0, 0] * m0 + P[k, 0, 1] * m1 + P[k, 0, 2] * m2 + P[k, 0, 3]
+                oy = P[k, 1, 0] * m0 + P[k, 1, 1] * m1 + P[k, 1, 2] * m2 + P[k, 1, 3]
+                u, v = intr[k, 0] * ox / oz + intr[k, 2], intr[k, 1] * oy / oz + intr[k, 3]
+                ru, rv = intr[k, 0] * reach / (oz - reach), intr[k, 1] * reach / (oz - reach)
+                if u + ru >= -0.5 and u - ru <= dims[k, 0] - 0.5 and v + rv >= -0.5 and v - rv <= dims[k, 1] - 0.5:
+                    carve = True
+                    break
+        if not (far or old or carve):
             continue
-        q0, q1, q2 = _grid_centroid(dkeys[v], drow, v, voxel)
-        x = G[0, 0] * q0 + G[0, 1] * q1 + G[0, 2] * q2 - ex
-        y = G[1, 0] * q0 + G[1, 1] * q1 + G[1, 2] * q2 - ey
-        z = G[2, 0] * q0 + G[2, 1] * q1 + G[2, 2] * q2 - ez
-        if x * x + y * y + z * z > r2:
-            n = map_delete(v, slots, dkeys, drow, n)
-            counts[1] += 1
-            continue
-        if fframe - f < stale_frames:
-            continue
-        for k in range(P.shape[0]):
-            oz = P[k, 2, 0] * q0 + P[k, 2, 1] * q1 + P[k, 2, 2] * q2 + P[k, 2, 3]
-            if not oz > 0.0:
+        low = fr
+        bits = bmask[bi]
+        while bits != 0:
+            lv = _lowest_bit(bits)
+            bits &= bits - 1
+            f = vframe[bi, lv]
+            if f == fr:
                 continue
-            ox = P[k, 0, 0] * q0 + P[k, 0, 1] * q1 + P[k, 0, 2] * q2 + P[k, 0, 3]
-            oy = P[k, 1, 0] * q0 + P[k, 1, 1] * q1 + P[k, 1, 2] * q2 + P[k, 1, 3]
-            col = np.floor(intr[k, 0] * ox / oz + intr[k, 2] + 0.5)
-            row = np.floor(intr[k, 1] * oy / oz + intr[k, 3] + 0.5)
-            if not (0.0 <= col < dims[k, 0] and 0.0 <= row < dims[k, 1]):
+            if old and _expired(f, fr, ring, now, horizon):
+                _delete_voxel(bi, lv, table, state)
+                counts[0] += 1
                 continue
-            tl = (np.int64(row) // dims[k, 3]) * dims[k, 2] + np.int64(col) // dims[k, 3]
-            zlo, zhi = depth[k, tl, 0], depth[k, tl, 1]
-            slope = (zhi - zlo) * intr[k, 0] / (dims[k, 3] * zlo)
-            sec = min(np.sqrt(1.0 + slope * slope), max_sec)
-            if oz <= zhi + tol * sec:  # NaN (no return there): no evidence, kept
-                n = map_delete(v, slots, dkeys, drow, n)
-                counts[2] += 1
-                break
-    return n
+            stale = carve and fr - f >= stale_frames
+            if far or stale:
+                q0, q1, q2 = _voxel_centroid(vsum, bi, lv, g0, g1, g2, voxel)
+                if far:
+                    x = G[0, 0] * q0 + G[0, 1] * q1 + G[0, 2] * q2 - centre[0]
+                    y = G[1, 0] * q0 + G[1, 1] * q1 + G[1, 2] * q2 - centre[1]
+                    z = G[2, 0] * q0 + G[2, 1] * q1 + G[2, 2] * q2 - centre[2]
+                    if x * x + y * y + z * z > r2:
+                        _delete_voxel(bi, lv, table, state)
+                        counts[1] += 1
+                        continue
+                if stale and _seen_through(q0, q1, q2, P, intr, dims, depth, tol, max_sec):
+                    _delete_voxel(bi, lv, table, state)
+                    counts[2] += 1
+                    continue
+            low = min(low, f)
+        bmin[bi] = low
+        if bcount[bi] == 0:
+            map_delete_brick(bi, table, state)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _delete_voxel(bi, lv, table, state):
+    table[5][bi, lv, 3] = 0.0
+    table[2][bi] -= 1
+    table[7][bi] &= ~(np.int64(1) << lv)
+    state[1] -= 1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _seen_through(q0, q1, q2, P, intr, dims, depth, tol, max_sec):
+    """Whether a view shows grid point q not deeper than its surface there (:func:`map_sweep`)."""
+    for k in range(P.shape[0]):
+        oz = P[k, 2, 0] * q0 + P[k, 2, 1] * q1 + P[k, 2, 2] * q2 + P[k, 2, 3]
+        if not oz > 0.0:
+            continue
+        ox = P[k, 0, 0] * q0 + P[k, 0, 1] * q1 + P[k, 0, 2] * q2 + P[k, 0, 3]
+        oy = P[k, 1, 0] * q0 + P[k, 1, 1] * q1 + P[k, 1, 2] * q2 + P[k, 1, 3]
+        col = np.floor(intr[k, 0] * ox / oz + intr[k, 2] + 0.5)
+        row = np.floor(intr[k, 1] * oy / oz + intr[k, 3] + 0.5)
+        if not (0.0 <= col < dims[k, 0] and 0.0 <= row < dims[k, 1]):
+            continue
+        tl = (np.int64(row) // dims[k, 3]) * dims[k, 2] + np.int64(col) // dims[k, 3]
+        zlo, zhi = depth[k, tl, 0], depth[k, tl, 1]
+        slope = (zhi - zlo) * intr[k, 0] / (dims[k, 3] * zlo)
+        if oz <= zhi + tol * min(np.sqrt(1.0 + slope * slope), max_sec):  # NaN (no return): no evidence
+            return True
+    return False
 
 
 @numba.njit(cache=True, nogil=True)
-def map_evict(threshold, frame, count, slots, dkeys, drow, n):
-    """Delete up to ``count`` of the voxels not met by ``frame`` with a stamp <= ``threshold``,
-    older ones first: every one older than ``threshold``, then as many at it as the count
-    allows (the caller picks the threshold: the count-th oldest stamp). Returns (occupied
-    voxels, deleted)."""
+def map_evict(threshold, frame, count, table, state):
+    """Delete up to ``count`` bricks not met by ``frame`` whose last frame (``blast``) is <=
+    ``threshold``, older ones first: every one older than it, then as many at it as the count
+    allows (the caller picks the threshold: the count-th oldest). Returns the voxels deleted."""
+    blast = table[4]
+    voxels = state[1]
     deleted = 0
-    fframe = np.float64(frame)
     for at_threshold in (False, True):
-        for v in range(n - 1, -1, -1):
+        for bi in range(state[0] - 1, -1, -1):
             if deleted >= count:
-                return n, deleted
-            st = drow[v, ROW_STAMP]
-            if drow[v, ROW_FRAME] != fframe and (st == threshold if at_threshold else st < threshold):
-                n = map_delete(v, slots, dkeys, drow, n)
+                return voxels - state[1]
+            f = blast[bi]
+            if f != frame and (f == threshold if at_threshold else f < threshold):
+                map_delete_brick(bi, table, state)
                 deleted += 1
-    return n, deleted
+    return voxels - state[1]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _brick_voxel(vsum, bi, lv, bx, by, bz, mv):
+    """Voxel lv of brick bi at (brick corner b) + mv (local offset): its offset inside the brick is
+    small (< BRICK voxels), rotated in float32 (mv: the rotation times the voxel) and added to
+    the corner's position, rotated in float64 (1e-8 m)."""
+    inv = np.float32(1.0) / vsum[bi, lv, 3]
+    a0 = np.float32(lv >> (2 * BRICK_BITS)) + vsum[bi, lv, 0] * inv
+    a1 = np.float32((lv >> BRICK_BITS) & _LOW) + vsum[bi, lv, 1] * inv
+    a2 = np.float32(lv & _LOW) + vsum[bi, lv, 2] * inv
+    return (bx + np.float64(mv[0, 0] * a0 + mv[0, 1] * a1 + mv[0, 2] * a2),
+            by + np.float64(mv[1, 0] * a0 + mv[1, 1] * a1 + mv[1, 2] * a2),
+            bz + np.float64(mv[2, 0] * a0 + mv[2, 1] * a1 + mv[2, 2] * a2))
 
 
 @numba.njit(cache=True, nogil=True)
-def map_rehash(slots, dkeys, drow, n, cap, rows):
-    """The map's table moved into ``cap`` slots (a power of two) and ``rows`` dense rows
-    (n <= rows <= cap // 2), order kept."""
-    nslots = np.full((cap, 2), EMPTY, dtype=np.int64)
-    ndkeys = np.empty(rows, dtype=np.int64)
-    ndrow = np.empty((rows, ROW_WIDTH), dtype=np.float64)
-    mask = cap - 1
-    for v in range(n):
-        key = dkeys[v]
-        s = _map_slot(nslots, key, mask)
-        nslots[s, 0] = key
-        nslots[s, 1] = v
-        ndkeys[v] = key
-        for a in range(ROW_WIDTH):
-            ndrow[v, a] = drow[v, a]
-    return nslots, ndkeys, ndrow
-
-
-@numba.njit(cache=True, nogil=True)
-def map_query(dkeys, drow, n, voxel, M, o, r2, F, lo, hi, band):
+def map_query(table, state, voxel, M, o, max_range, F, lo, hi, band):
     """The (m, 3) voxel centroids p = M q + o (q: grid coordinates; M, o: grid -> base_link)
-    with |p| <= sqrt(r2) and, with ``band``, lo <= p . F <= hi; in dense order."""
-    out = np.empty((n, 3))
-    m = 0
-    for v in range(n):
-        q0, q1, q2 = _grid_centroid(dkeys[v], drow, v, voxel)
-        x = M[0, 0] * q0 + M[0, 1] * q1 + M[0, 2] * q2 + o[0]
-        y = M[1, 0] * q0 + M[1, 1] * q1 + M[1, 2] * q2 + o[1]
-        z = M[2, 0] * q0 + M[2, 1] * q1 + M[2, 2] * q2 + o[2]
-        if x * x + y * y + z * z > r2:
+    with |p| <= max_range and, with ``band``, lo <= p . F <= hi. Bricks wholly outside are
+    passed over, bricks wholly inside need no test per voxel; the voxels of the others are
+    tested twice (count, then write), so that the output is allocated once at its size."""
+    bkeys, bcount, vsum, bmask = table[1], table[2], table[5], table[7]
+    nb = state[0]
+    half = 0.5 * BRICK * voxel
+    reach = np.sqrt(3.0) * half
+    r2 = max_range * max_range
+    mv = (M * voxel).astype(np.float32)
+    corner = np.empty((nb, 3))
+    take = np.zeros(nb, dtype=np.int8)  # 0: no, 1: every voxel inside, 2: test each
+    total = 0
+    for bi in range(nb):
+        g0, g1, g2 = _brick_corner(bkeys[bi], voxel)
+        bx = M[0, 0] * g0 + M[0, 1] * g1 + M[0, 2] * g2 + o[0]
+        by = M[1, 0] * g0 + M[1, 1] * g1 + M[1, 2] * g2 + o[1]
+        bz = M[2, 0] * g0 + M[2, 1] * g1 + M[2, 2] * g2 + o[2]
+        corner[bi, 0], corner[bi, 1], corner[bi, 2] = bx, by, bz
+        x = bx + M[0, 0] * half + M[0, 1] * half + M[0, 2] * half  # the brick's centre
+        y = by + M[1, 0] * half + M[1, 1] * half + M[1, 2] * half
+        z = bz + M[2, 0] * half + M[2, 1] * half + M[2, 2] * half
+        dist = np.sqrt(x * x + y * y + z * z)
+        if dist - reach > max_range:
             continue
+        inside = dist + reach <= max_range
         if band:
             s = x * F[0] + y * F[1] + z * F[2]
-            if not (lo <= s <= hi):
+            if s + reach < lo or s - reach > hi:
                 continue
-        out[m, 0], out[m, 1], out[m, 2] = x, y, z
-        m += 1
-    return out[:m].copy()
+            inside = inside and lo <= s - reach and s + reach <= hi
+        if inside:
+            take[bi] = 1
+            total += bcount[bi]
+            continue
+        take[bi] = 2
+        bits = bmask[bi]
+        while bits != 0:
+            lv = _lowest_bit(bits)
+            bits &= bits - 1
+            x, y, z = _brick_voxel(vsum, bi, lv, bx, by, bz, mv)
+            s = x * F[0] + y * F[1] + z * F[2]
+            if x * x + y * y + z * z <= r2 and (not band or (lo <= s and s <= hi)):
+                total += 1
+    out = np.empty((total, 3))
+    m = 0
+    for bi in range(nb):
+        if take[bi] == 0:
+            continue
+        bx, by, bz = corner[bi, 0], corner[bi, 1], corner[bi, 2]
+        bits = bmask[bi]
+        while bits != 0:
+            lv = _lowest_bit(bits)
+            bits &= bits - 1
+            x, y, z = _brick_voxel(vsum, bi, lv, bx, by, bz, mv)
+            if take[bi] == 2:
+                s = x * F[0] + y * F[1] + z * F[2]
+                if not (x * x + y * y + z * z <= r2 and (not band or (lo <= s and s <= hi))):
+                    continue
+            out[m, 0], out[m, 1], out[m, 2] = x, y, z
+            m += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def pinhole_residual(pts, w, h, intr, n):
+    """The largest reprojection error (pixels) of an n x n lattice of an h x w image's finite
+    points (float32, any strides) under the pinhole intr = fx, fy, cx, cy (0: none finite)."""
+    worst = 0.0
+    for i in range(n):
+        row = (i * (h - 1)) // max(n - 1, 1)
+        for j in range(n):
+            col = (j * (w - 1)) // max(n - 1, 1)
+            p = row * w + col
+            x, y, z = np.float64(pts[p, 0]), np.float64(pts[p, 1]), np.float64(pts[p, 2])
+            if np.isfinite(x + y + z) and z > 1e-6:
+                worst = max(worst, abs(intr[0] * x / z + intr[2] - col), abs(intr[1] * y / z + intr[3] - row))
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
+def map_stamp_span(table, state, frame, ring):
+    """(oldest, newest) stamp of the voxels held (-inf for one older than the ring)."""
+    vframe, bmask = table[6], table[7]
+    lo, hi = np.inf, -np.inf
+    for bi in range(state[0]):
+        bits = bmask[bi]
+        while bits != 0:
+            f = vframe[bi, _lowest_bit(bits)]
+            bits &= bits - 1
+            st = ring[f & (ring.size - 1)] if frame - f < ring.size else -np.inf
+            lo, hi = min(lo, st), max(hi, st)
+    return lo, hi
 
 
 #: The local map's kernels (for the test that none compiles after :func:`warm_up_local_map`).
-LOCAL_MAP_COMPILED = (map_delete, map_insert_tiles, map_sweep, map_evict, map_rehash, map_query)
+LOCAL_MAP_COMPILED = (map_delete_brick, map_insert_tiles, map_sweep, map_evict, map_query, map_stamp_span,
+                      pinhole_residual)
 _WARM_MAP: float | None = None
 
 
-def new_map_table(cap: int, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """An empty local-map table of ``cap`` slots and ``rows`` dense rows: (slots, dkeys, drow)."""
-    return np.full((cap, 2), EMPTY, dtype=np.int64), np.empty(rows, dtype=np.int64), np.empty((rows, ROW_WIDTH))
+def new_map_table(bricks: int) -> tuple[np.ndarray, ...]:
+    """An empty local-map table for ``bricks`` bricks (module comment above)."""
+    cap = 1 << (2 * bricks - 1).bit_length()
+    return (np.full((cap, 2), EMPTY, dtype=np.int64), np.empty(bricks, dtype=np.int64),
+            np.empty(bricks, dtype=np.int32), np.empty(bricks, dtype=np.int32), np.empty(bricks, dtype=np.int32),
+            np.empty((bricks, BRICK_VOXELS, 4), dtype=np.float32), np.empty((bricks, BRICK_VOXELS), dtype=np.int32),
+            np.empty(bricks, dtype=np.int64))
 
 
 def warm_up_local_map() -> float:
@@ -850,22 +1046,28 @@ def warm_up_local_map() -> float:
     packed_ro.flags.writeable = False
     A, b, c = np.eye(3) * 10.0, np.full(3, float(MAP_KEY_OFFSET)), np.zeros(3)
     counts = np.zeros(3, dtype=np.int64)
+    state = np.zeros(2, dtype=np.int64)
+    table = new_map_table(8)
     for pts in (ro[:, :3], rec[:, :3], packed, packed_ro):
         for w, h, tile in ((2, 2, 2), (4, 1, 1)):
-            table = new_map_table(64, 32)
+            table = new_map_table(8)
+            state[:] = 0
             depth = np.empty((1, 2), dtype=np.float32)
-            _, n, _ = map_insert_tiles(pts, w, h, tile, 0, 2, 0.05, 1, 0, 0, A, b, c, 25.0, 1, 1, 0.0, *table, 0, 32,
-                                       depth, counts)
+            map_insert_tiles(pts, w, h, tile, 0, 0, 2, 0.05, 1, 0, 0, A, b, c, 25.0, 1, 1, table, state, 64, depth,
+                             counts)
+            pinhole_residual(pts, w, h, np.array([1.0, 1.0, 0.5, 0.5]), 5)
     P = np.zeros((1, 3, 4))
     P[0, :, :3] = np.eye(3)
     intr = np.array([[1.0, 1.0, 0.5, 0.5]])
     dims = np.array([[2, 2, 1, 2]], dtype=np.int64)
+    ring = np.zeros(16)
     zm = np.full((1, 1, 2), 2.0, dtype=np.float32)
-    n = map_sweep(2, 1, 1.0, 5.0, np.zeros(3), 100.0, 0.1, np.eye(3), P, intr, dims, zm, 0.1, 3.0, *table, n, counts)
-    map_query(table[1], table[2], n, 0.1, np.eye(3), np.zeros(3), 100.0, np.ones(3), 0.0, 1.0, True)
-    table = map_rehash(*table, n, 128, 64)
-    n, _ = map_evict(0.5, 2, 1, *table, n)
-    if n:
-        map_delete(0, *table, n)
+    map_sweep(2, 1, ring, 1.0, 5.0, np.zeros(3), 100.0, 0.1, np.eye(3), P, intr, dims, zm, 0.1, 3.0, table, state,
+              counts)
+    map_query(table, state, 0.1, np.eye(3), np.zeros(3), 10.0, np.ones(3), 0.0, 1.0, True)
+    map_stamp_span(table, state, 2, ring)
+    map_evict(1, 2, 1, table, state)
+    if state[0]:
+        map_delete_brick(0, table, state)
     _WARM_MAP = time.perf_counter() - t0
     return _WARM_MAP

@@ -15,33 +15,38 @@ from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.voxel_cloud import GRID_ROTATION
 
-#: Pixel tiles of an organized cloud: each gets its own sample stride and free-space depth.
+#: Pixel tiles of an organized cloud: each gets its own sample stride and free-space depths.
 TILE = 8
 #: The free-space tolerance along a ray grows with the incidence as 1 / cos, up to this factor.
 MAX_SECANT = 3.0
-#: The worst-case memory of a map (its table at ``max_voxels``) stays below this.
+#: Bricks per voxel of the cap: max_voxels // VOXELS_PER_BRICK bricks (a surface fills 16 of a
+#: brick's 64 voxels on average; scattered returns fewer, and then the bricks bound the memory).
+VOXELS_PER_BRICK = 8
+#: A cloud that is not a pinhole image (no free-space test) is tried again after this many frames.
+PINHOLE_RETRY = 30
+#: Frames whose stamps the map remembers (a voxel not met for this many frames has expired).
+STAMP_RING = 1 << 16
+#: The worst-case memory of a map (its table, allocated at construction) stays below this.
 MEMORY_BUDGET_BYTES = 200 * 2**20
-#: Bytes per hash slot (key, index) and per dense voxel (key; sums, count, stamp, frame).
-_SLOT_BYTES = 16
-_ROW_BYTES = 8 + 8 * kernels.ROW_WIDTH
-#: Initial hash slots (the table grows by 4x up to the size for max_voxels).
-_INITIAL_SLOTS = 1 << 16
 _GRID_TO_MAP = np.ascontiguousarray(GRID_ROTATION.T)
 
 
-def _slots_for(max_voxels: int) -> int:
-    """Hash slots of a full map: a power of two >= 2 max_voxels (load <= 1/2)."""
-    return 1 << (2 * max_voxels - 1).bit_length()
+def _bricks_for(max_voxels: int) -> int:
+    return max(kernels.BRICK_VOXELS, max_voxels // VOXELS_PER_BRICK)
 
 
 def worst_case_bytes(max_voxels: int) -> int:
-    """The memory of a map holding ``max_voxels`` voxels (its largest table)."""
-    return _slots_for(max_voxels) * _SLOT_BYTES + max_voxels * _ROW_BYTES
+    """The memory of a map capped at ``max_voxels``: its table (allocated whole at construction,
+    the operating system commits the pages as the bricks fill) and the ring of frame stamps."""
+    bricks = _bricks_for(max_voxels)
+    slots = 1 << (2 * bricks - 1).bit_length()
+    per_brick = 8 + 3 * 4 + 8 + kernels.BRICK_VOXELS * (4 * 4 + 4)
+    return slots * 16 + bricks * per_brick + STAMP_RING * 8
 
 
 #: The largest max_voxels within MEMORY_BUDGET_BYTES.
-MAX_VOXELS_LIMIT = 1 << 21
-assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES < worst_case_bytes(MAX_VOXELS_LIMIT + 1)
+MAX_VOXELS_LIMIT = 1_200_000
+assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES < worst_case_bytes(MAX_VOXELS_LIMIT + 50_000)
 
 LOCAL_MAP_PARAMS = ParamSet(
     "local map",
@@ -50,13 +55,13 @@ LOCAL_MAP_PARAMS = ParamSet(
         Param("map_radius", 5.0, "voxels farther than this from the vehicle are dropped", "m", greater_than=0.0),
         Param("map_horizon", 3.0, "voxels not seen for this long are dropped (0: the map is the latest frame)", "s",
               at_least=0.0),
-        Param("map_max_voxels", 500_000, "hard cap on the voxels held (the oldest are evicted)", at_least=1,
+        Param("map_max_voxels", 500_000, "hard cap on the voxels held (the oldest bricks are evicted)", at_least=1,
               at_most=MAX_VOXELS_LIMIT),
         Param("map_sample_spacing", 0.5, "organized clouds are sampled so that samples lie at most this many voxels "
               "apart on the surface (per-tile stride from the measured pixel footprint)", greater_than=0.0,
               at_most=1.0),
-        Param("map_max_stride", TILE, "largest sample stride in pixels", choices=(1, 2, 4, 8)),
-        Param("map_interleave", 2, "each frame registers every n-th point of the sampling lattice per row and "
+        Param("map_max_stride", 8, "largest sample stride in pixels", choices=(1, 2, 4, 8)),
+        Param("map_interleave", 3, "each frame registers every n-th point of the sampling lattice per row and "
               "column, in turn: n*n frames register all of it (1: every frame all; horizon 0 forces 1)",
               at_least=1, at_most=4),
         Param("map_free_space", True, "voxels that the newest frame sees through (or up to) are dropped"),
@@ -77,20 +82,28 @@ class LocalMapStats:
     expired_horizon: int = 0  # voxels not seen for horizon_s
     expired_radius: int = 0  # voxels left behind farther than the radius
     freed: int = 0  # voxels the newest frame showed as free space (or re-observed elsewhere)
-    evicted: int = 0  # voxels dropped by the max_voxels cap (oldest first)
-    truncated_frames: int = 0  # frames whose own voxels alone exceeded max_voxels (the rest dropped)
+    evicted: int = 0  # voxels dropped by the max_voxels cap (oldest bricks first)
+    truncated_frames: int = 0  # frames whose own voxels alone exceeded the cap (the rest dropped)
     clears: int = 0
 
 
 def _pose(R: Any, t: Any) -> tuple[np.ndarray, np.ndarray]:
-    R = np.array(R, dtype=np.float64)  # a C-contiguous copy: the kernels' array type
+    """(R, t) as C-contiguous float64 copies (the kernels' array types), checked: finite, R a
+    rotation (orthonormal within 1e-5, det +1). Plain float arithmetic: numpy's checks cost
+    tens of microseconds a call."""
+    R = np.array(R, dtype=np.float64)
     t = np.array(t, dtype=np.float64)
     if R.shape != (3, 3) or t.size != 3:
         raise InputError(f"a pose is a (3, 3) rotation and a 3-vector, got shapes {R.shape} and {t.shape}")
     t = t.reshape(3)
-    if not (np.isfinite(R).all() and np.isfinite(t).all()):
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    if not all(math.isfinite(x) for x in (a, b, c, d, e, f, g, h, i, *t.tolist())):
         raise InputError("pose is not finite")
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
+    rows = ((a, b, c), (d, e, f), (g, h, i))
+    gram = max(abs(sum(x * y for x, y in zip(rows[m], rows[n], strict=True)) - (m == n))
+               for m in range(3) for n in range(m, 3))
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if gram > 1e-5 or det < 0:
         raise InputError("pose rotation is not a rotation matrix (orthonormal, det +1)")
     return R, t
 
@@ -123,19 +136,6 @@ def fit_pinhole(points: np.ndarray) -> np.ndarray | None:
     return np.array([fx, fy, cx, cy])
 
 
-def _pinhole_holds(points: np.ndarray, intr: np.ndarray) -> bool:
-    """Whether a 5 x 5 lattice of the cloud's finite points reprojects within 0.5 px."""
-    h, w = points.shape[:2]
-    r = np.linspace(0, h - 1, 5).astype(np.intp)[:, None]
-    c = np.linspace(0, w - 1, 5).astype(np.intp)[None, :]
-    p = np.asarray(points[r, c], dtype=np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ok = np.isfinite(p).all(axis=2) & (p[..., 2] > 1e-6)
-        u = intr[0] * p[..., 0] / p[..., 2] + intr[2]
-        v = intr[1] * p[..., 1] / p[..., 2] + intr[3]
-    return bool(np.all(np.abs(u - c)[ok] <= 0.5) and np.all(np.abs(v - r)[ok] <= 0.5))
-
-
 @dataclass
 class _Carve:
     """One view's evidence for the free-space test: where its optical frame is in the map,
@@ -151,13 +151,12 @@ class LocalMap:
     """A bounded voxel map in the world frame ``map`` around the vehicle (module docstring)."""
 
     def __init__(self, voxel_size: float = 0.05, radius: float = 5.0, horizon_s: float = 3.0,
-                 max_voxels: int = 500_000, *, sample_spacing: float = 0.5, max_stride: int = TILE,
-                 interleave: int = 2, free_space: bool = True, free_space_tolerance: float = 0.15):
+                 max_voxels: int = 500_000, *, sample_spacing: float = 0.5, max_stride: int = 8,
+                 interleave: int = 3, free_space: bool = True, free_space_tolerance: float = 0.15):
         p = LOCAL_MAP_PARAMS.validate({
             "voxel_size": voxel_size, "map_radius": radius, "map_horizon": horizon_s, "map_max_voxels": max_voxels,
             "map_sample_spacing": sample_spacing, "map_max_stride": max_stride, "map_interleave": interleave,
-            "map_free_space": free_space,
-            "map_free_space_tolerance": free_space_tolerance})
+            "map_free_space": free_space, "map_free_space_tolerance": free_space_tolerance})
         self.voxel = p["voxel_size"]
         self.radius = p["map_radius"]
         self.horizon_s = p["map_horizon"]
@@ -167,49 +166,53 @@ class LocalMap:
         self.interleave = 1 if self.horizon_s == 0 else p["map_interleave"]
         self.free_space = p["map_free_space"]
         self.tolerance = p["map_free_space_tolerance"]
-        self._slots_max = _slots_for(self.max_voxels)
-        cap = min(self._slots_max, _INITIAL_SLOTS)
-        self._table = kernels.new_map_table(cap, min(cap // 2, self.max_voxels))
-        self._n = 0
+        self._table = kernels.new_map_table(_bricks_for(self.max_voxels))
+        self._state = np.zeros(2, dtype=np.int64)  # bricks, voxels in use
+        self._ring = np.zeros(STAMP_RING)  # stamp of frame f at f % STAMP_RING
         self._frame = 0
         self._newest: float | None = None
         self._last_pose: tuple[np.ndarray, np.ndarray] | None = None
-        self._intrinsics: dict[tuple, np.ndarray | None] = {}
+        self._intrinsics: dict[tuple, tuple[np.ndarray | None, int]] = {}  # camera -> (pinhole, frame fitted)
         self._counts = np.zeros(3, dtype=np.int64)  # scratch of the kernels
         self._stats = LocalMapStats()
         kernels.warm_up_local_map()
 
     @staticmethod
     def from_params(params: Mapping[str, Any] | None = None) -> LocalMap:
-        """A map from :data:`LOCAL_MAP_PARAMS` values (unknown names ignored: the perception set)."""
+        """A map from :data:`LOCAL_MAP_PARAMS` values (other names ignored: the perception set)."""
         p = LOCAL_MAP_PARAMS.validate({k: v for k, v in (params or {}).items() if k in LOCAL_MAP_PARAMS.names})
         return LocalMap(p["voxel_size"], p["map_radius"], p["map_horizon"], p["map_max_voxels"],
                         sample_spacing=p["map_sample_spacing"], max_stride=p["map_max_stride"],
-                        interleave=p["map_interleave"],
-                        free_space=p["map_free_space"], free_space_tolerance=p["map_free_space_tolerance"])
+                        interleave=p["map_interleave"], free_space=p["map_free_space"],
+                        free_space_tolerance=p["map_free_space_tolerance"])
 
     # -- state -----------------------------------------------------------------------------
 
     def __len__(self) -> int:
-        return self._n
+        """Voxels held."""
+        return int(self._state[1])
+
+    @property
+    def bricks(self) -> int:
+        """Bricks in use (of max_voxels // VOXELS_PER_BRICK)."""
+        return int(self._state[0])
 
     @property
     def memory_bytes(self) -> int:
-        """Bytes of the map's arrays now."""
-        return int(sum(a.nbytes for a in self._table))
+        """Bytes of the map's arrays (allocated for the cap at construction: the worst case)."""
+        return int(sum(a.nbytes for a in self._table) + self._ring.nbytes)
 
     @property
     def worst_case_bytes(self) -> int:
-        """Bytes of the map's arrays when it holds max_voxels (<= MEMORY_BUDGET_BYTES)."""
         return worst_case_bytes(self.max_voxels)
 
     @property
     def stamp_span(self) -> tuple[float, float] | None:
         """(oldest, newest) stamp of the voxels held; None when empty."""
-        if self._n == 0:
+        if self._state[1] == 0:
             return None
-        st = self._table[2][:self._n, kernels.ROW_STAMP]
-        return float(st.min()), float(st.max())
+        lo, hi = kernels.map_stamp_span(self._table, self._state, self._frame, self._ring)
+        return float(lo), float(hi)
 
     @property
     def stats(self) -> LocalMapStats:
@@ -227,7 +230,7 @@ class LocalMap:
     def clear(self) -> None:
         """Drop every voxel (e.g. on a relocalisation: :func:`pose_jump`)."""
         self._table[0][:, 0] = kernels.EMPTY
-        self._n = 0
+        self._state[:] = 0
         self._newest = None
         self._last_pose = None
         self._stats = replace(self._stats, clears=self._stats.clears + 1)
@@ -239,7 +242,7 @@ class LocalMap:
         """Register one frame (the clouds of ``views``, taken at ``stamp``, the vehicle at pose
         (R_map_base, t_map_base) at that stamp) and expire what it outdates. Points farther than
         the radius (or ``max_range``) from the vehicle, and NaN/Inf, are dropped. Returns the
-        number of points added."""
+        number of points registered."""
         R, t = _pose(R_map_base, t_map_base)
         stamp = float(stamp)
         if not math.isfinite(stamp):
@@ -250,35 +253,37 @@ class LocalMap:
                 raise InputError(f"max_range = {max_range} must be > 0")
             reach = min(reach, float(max_range))
         self._frame += 1
+        self._ring[self._frame % STAMP_RING] = stamp
         now = stamp if self._newest is None else max(self._newest, stamp)
         counts = self._counts
         counts[:] = 0
-        added, truncated = 0, False
+        added, truncated, evicted = 0, False, 0
         carves: list[_Carve] = []
         for view in views:
-            k, cut, carve = self._insert_view(view, R, t, stamp, reach)
+            k, cut, gone, carve = self._insert_view(view, R, t, reach)
             added += k
             truncated |= cut
+            evicted += gone
             if carve is not None:
                 carves.append(carve)
         nonfinite, far = int(counts[0]), int(counts[1])
         counts[:] = 0
-        self._n = kernels.map_sweep(self._frame, self.interleave ** 2, now, self.horizon_s, t, self.radius ** 2,
-                                    self.voxel, _GRID_TO_MAP, *self._carve_arrays(carves), self.tolerance,
-                                    MAX_SECANT, *self._table, self._n, counts)
+        kernels.map_sweep(self._frame, self.interleave ** 2, self._ring, now, self.horizon_s, t, self.radius ** 2,
+                          self.voxel, _GRID_TO_MAP, *self._carve_arrays(carves), self.tolerance, MAX_SECANT,
+                          self._table, self._state, counts)
         s = self._stats
         self._stats = replace(s, frames=s.frames + 1, points_added=s.points_added + added,
                               points_nonfinite=s.points_nonfinite + nonfinite,
                               points_out_of_range=s.points_out_of_range + far,
                               expired_horizon=s.expired_horizon + int(counts[0]),
                               expired_radius=s.expired_radius + int(counts[1]), freed=s.freed + int(counts[2]),
-                              truncated_frames=s.truncated_frames + int(truncated))
+                              evicted=s.evicted + evicted, truncated_frames=s.truncated_frames + int(truncated))
         self._newest = now
         self._last_pose = (R.copy(), t.copy())
         return added
 
-    def _insert_view(self, view: CloudView, R: np.ndarray, t: np.ndarray, stamp: float,
-                     reach: float) -> tuple[int, bool, _Carve | None]:
+    def _insert_view(self, view: CloudView, R: np.ndarray, t: np.ndarray,
+                     reach: float) -> tuple[int, bool, int, _Carve | None]:
         pts = view.points
         if pts.ndim not in (2, 3) or pts.shape[-1] < 3:
             raise InputError(f"a cloud is (N, 3) or (H, W, 3), got shape {pts.shape}")
@@ -300,41 +305,49 @@ class LocalMap:
         tw, th = -(-w // tile), -(-h // tile)
         n_tiles = tw * th
         depth = np.empty((n_tiles if organized else 1, 2), dtype=np.float32)
-        added, start, truncated = 0, 0, False
         cycle = self.interleave ** 2
         phase = (self._frame - 1) % cycle
-        phase_r, phase_c = phase % self.interleave, (phase // self.interleave + phase) % self.interleave
-        stride = self.max_stride if organized else 1
+        interleave = self.interleave if organized else 1
+        phase_r, phase_c = phase % interleave, (phase // interleave + phase) % interleave
+        added, start, resume, truncated, evicted = 0, 0, 0, False, 0
         while start < n_tiles:
-            start, self._n, k = kernels.map_insert_tiles(
-                flat, w, h, tile, start, stride, self.spacing, self.interleave if organized else 1, phase_r, phase_c,
-                A, b, c_cam, reach * reach, self._frame, self._frame - phase, stamp, *self._table, self._n,
-                self._table[1].size, depth, self._counts)
+            start, resume, k = kernels.map_insert_tiles(
+                flat, w, h, tile, start, resume, self.max_stride if organized else 1, self.spacing, interleave,
+                phase_r, phase_c, A, b, c_cam, reach * reach, self._frame, self._frame - phase, self._table,
+                self._state, self.max_voxels, depth, self._counts)
             added += k
-            if start < n_tiles and not (self._grow() or self._evict(tile * tile)):
-                truncated = True  # the frame alone fills the map: its remaining tiles are dropped
-                depth[start:] = np.nan
-                break
+            if start < n_tiles:
+                gone = self._evict()
+                evicted += gone
+                if not gone:  # the frame alone fills the map: its remaining tiles are dropped
+                    truncated = True
+                    depth[start:] = np.nan
+                    break
         carve = None
         if organized and self.free_space:
-            intr = self._pinhole(view, pts)
+            intr = self._pinhole(view, flat, w, h)
             if intr is not None:
                 R_om = R_mo.T  # grid q -> optical: R_om (G^T q - t_mo)
                 P = np.hstack([R_om @ _GRID_TO_MAP, -(R_om @ t_mo)[:, None]])
                 carve = _Carve(P, intr, (w, h, tw, tile), depth)
-        return added, truncated, carve
+        return added, truncated, evicted, carve
 
-    def _pinhole(self, view: CloudView, pts: np.ndarray) -> np.ndarray | None:
-        """The view's pinhole (fitted once per camera, checked every frame)."""
-        key = (pts.shape[:2], np.asarray(view.R, dtype=np.float64).tobytes(),
-               np.asarray(view.t, dtype=np.float64).tobytes())
-        intr = self._intrinsics.get(key)
-        if intr is None or not _pinhole_holds(pts, intr):
-            intr = fit_pinhole(pts)
-            self._intrinsics[key] = intr
+    def _pinhole(self, view: CloudView, flat: np.ndarray, w: int, h: int) -> np.ndarray | None:
+        """The view's pinhole: fitted once per camera (image size and mount) and checked every
+        frame on a 5 x 5 lattice of its points (a cloud that is not a pinhole image is tried
+        again every PINHOLE_RETRY frames)."""
+        key = ((h, w), np.asarray(view.R, dtype=np.float64).tobytes(), np.asarray(view.t, dtype=np.float64).tobytes())
+        intr, tried = self._intrinsics.get(key, (None, -PINHOLE_RETRY))
+        if intr is not None and kernels.pinhole_residual(flat, w, h, intr, 5) <= 0.5:
+            return intr
+        if intr is None and self._frame - tried < PINHOLE_RETRY:
+            return None
+        intr = fit_pinhole(flat.reshape(h, w, 3))
+        self._intrinsics[key] = (intr, self._frame)
         return intr
 
-    def _carve_arrays(self, carves: list[_Carve]) -> tuple[np.ndarray, ...]:
+    @staticmethod
+    def _carve_arrays(carves: list[_Carve]) -> tuple[np.ndarray, ...]:
         v = len(carves)
         tiles = max((c.depth.shape[0] for c in carves), default=1)
         P = np.empty((v, 3, 4))
@@ -346,28 +359,17 @@ class LocalMap:
             depth[i, :c.depth.shape[0]] = c.depth
         return P, intr, dims, depth
 
-    def _grow(self) -> bool:
-        """A larger table (x4 slots, at most the size for max_voxels); False when at that size."""
-        rows = self._table[1].size
-        if rows >= self.max_voxels:
-            return False
-        cap = min(self._slots_max, 4 * self._table[0].shape[0])
-        self._table = kernels.map_rehash(*self._table, self._n, cap, min(cap // 2, self.max_voxels))
-        return True
-
-    def _evict(self, need: int) -> bool:
-        """Evict the oldest voxels not of the current frame (a batch of max(need, 1/16 of the cap));
-        False when there are none."""
-        n = self._n
-        rows = self._table[2][:n]
-        old = rows[rows[:, kernels.ROW_FRAME] != self._frame, kernels.ROW_STAMP]
+    def _evict(self) -> int:
+        """Evict the oldest bricks not met by the current frame, a batch of 1/16 of the bricks;
+        returns the voxels evicted (0: nothing to evict)."""
+        nb = int(self._state[0])
+        last = self._table[4][:nb]
+        old = last[last != self._frame]
         if old.size == 0:
-            return False
-        k = min(old.size, max(need, self.max_voxels // 16))
-        threshold = float(np.partition(old, k - 1)[k - 1])
-        self._n, deleted = kernels.map_evict(threshold, self._frame, k, *self._table, self._n)
-        self._stats = replace(self._stats, evicted=self._stats.evicted + deleted)
-        return deleted > 0
+            return 0
+        k = min(old.size, max(1, self._table[1].size // 16))
+        threshold = int(np.partition(old, k - 1)[k - 1])
+        return int(kernels.map_evict(threshold, self._frame, k, self._table, self._state))
 
     # -- query -----------------------------------------------------------------------------
 
@@ -394,8 +396,8 @@ class LocalMap:
                 raise InputError(f"band ({lo:g}, {hi:g}) needs lo <= hi")
         M = np.ascontiguousarray(R.T @ _GRID_TO_MAP)
         o = -(R.T @ t)
-        return kernels.map_query(self._table[1], self._table[2], self._n, self.voxel, M, o, float(max_range) ** 2, F,
-                                 lo, hi, heading is not None)
+        return kernels.map_query(self._table, self._state, self.voxel, M, o, float(max_range), F, lo, hi,
+                                 heading is not None)
 
 
 def pose_jump(prev_pose: tuple[Any, Any], pose: tuple[Any, Any], dt: float, max_speed: float, max_rate: float, *,
