@@ -151,7 +151,7 @@ def test_points_are_registered_on_the_true_wall_by_a_rotating_translating_vehicl
     fly(lmap, poses)
     R_q, t_q = rot(0.05, -0.1, 2.0), np.array([1.7, -0.2, 0.3])  # any query pose
     W = lmap.cloud(R_q, t_q, 20.0)
-    assert W.shape[0] == len(lmap) > 20_000
+    assert W.shape[0] == len(lmap) > 10_000
     assert wall_distance(to_map(W, R_q, t_q)).max() < ON_WALL
     assert np.linalg.norm(W, axis=1).max() <= 6.0 + np.linalg.norm(t_q - poses[-1][1])  # the radius held
 
@@ -159,15 +159,17 @@ def test_points_are_registered_on_the_true_wall_by_a_rotating_translating_vehicl
 def test_a_single_forward_camera_gets_complete_cross_sections_from_the_map():
     """The D435 in a pipe of radius 2.5 m sees no wall at all 1.25-1.75 m ahead (it enters the
     87 x 58 deg view 2.6 m ahead at the sides, 4.5 m ahead at the top): one frame has no section,
-    so the robust algorithm has no G1/G2. Flown forward, the map holds the whole cross-section
-    (seen from farther back), and G1/G2 lie on the axis though the vehicle flies 0.4 m off it.
-    The top of the section was seen 4.5 m ahead, 5.2 m away: the map's radius must reach that."""
+    so the robust algorithm has no G1/G2. Flown forward (1 m/s, 30 Hz), the map holds the whole
+    cross-section (seen from farther back), and G1/G2 lie on the axis though the vehicle flies
+    0.4 m off it. The top of the section was seen 4.5 m ahead, 5.2 m away: the map's radius
+    must reach that."""
     offset = np.array([0.0, 0.4, 0.0])
-    poses = [(np.eye(3), np.array([0.25 * i, 0.0, 0.0]) + offset) for i in range(24)]
+    poses = [(np.eye(3), np.array([i / 30.0, 0.0, 0.0]) + offset) for i in range(150)]  # 5 m
     rolling, single = LocalMap(0.05, 6.0, 10.0), LocalMap(0.05, 6.0, 0.0)
-    fly(rolling, poses, mount=LEVEL)
-    fly(single, poses, mount=LEVEL)
+    for i, (R, t) in enumerate(poses):
+        rolling.insert([render(R, t, mount=LEVEL)], R, t, i / 30.0)
     R, t = poses[-1]
+    single.insert([render(R, t, mount=LEVEL)], R, t, 0.0)
 
     def bins_hit(lmap: LocalMap) -> int:
         W = lmap.cloud(R, t, 5.0, heading=np.array([1.0, 0.0, 0.0]), band=(1.4, 1.6))
@@ -176,10 +178,9 @@ def test_a_single_forward_camera_gets_complete_cross_sections_from_the_map():
 
     assert bins_hit(rolling) == 24  # points all around the circle
     assert bins_hit(single) <= 6
-    est = AxisEstimator({"algorithm": "robust"})
     F = np.array([1.0, 0.0, 0.0])
     band = (1.25 - 0.1 - 2 * 0.45 - 0.2, 1.75 + 0.1 + 2 * 0.45 + 0.2)
-    one = est.estimate_downsampled(single.cloud(R, t, 5.0, heading=F, band=band), F)
+    one = AxisEstimator({"algorithm": "robust"}).estimate_downsampled(single.cloud(R, t, 5.0, heading=F, band=band), F)
     assert not one.valid
     res = AxisEstimator({"algorithm": "robust"}).estimate_downsampled(rolling.cloud(R, t, 5.0, heading=F, band=band), F)
     assert res.valid and res.mode == "direct"
@@ -304,7 +305,7 @@ def test_the_voxel_cap_evicts_the_oldest_first():
 def test_a_frame_larger_than_the_cap_is_truncated():
     """A frame with more voxels than the cap fills it (its voxels or its bricks, max_voxels // 8)
     and drops the rest; the next frame evicts the older one first."""
-    tiny = LocalMap(0.05, 6.0, 100.0, max_voxels=4000)
+    tiny = LocalMap(0.05, 6.0, 100.0, max_voxels=4000, interleave=1)
 
     def full() -> bool:
         return len(tiny) == 4000 or tiny.bricks == 4000 // 8
@@ -379,7 +380,7 @@ def test_point_layouts_give_the_same_map():
 def test_two_cameras_in_one_frame():
     up = make_mount("up", translation=[0.0, 0.0, 0.1], rotation=[0.0, -1.2, 0.0])
     R, t = np.eye(3), np.array([0.5, 0.0, 0.0])
-    lmap = LocalMap(0.05, 6.0, 10.0)
+    lmap = LocalMap(0.05, 6.0, 10.0, interleave=1)
     k = lmap.insert([render(R, t), render(R, t, mount=up)], R, t, 0.0)
     p = to_map(lmap.cloud(R, t, 10.0), R, t)
     assert k > 0 and wall_distance(p).max() < ON_WALL
@@ -436,7 +437,7 @@ def test_the_stride_moves_section_centroids_no_more_than_the_grid_alignment_does
 
 def test_band_crop_is_the_cloud_cut_along_the_heading():
     R, t = rot(0.0, 0.0, 0.3), np.array([0.5, -0.2, 0.1])
-    lmap = LocalMap(0.05, 6.0, 10.0)
+    lmap = LocalMap(0.05, 6.0, 10.0, interleave=1)
     fly(lmap, [(R, t + np.array([0.2 * i, 0.0, 0.0])) for i in range(3)])
     F = np.array([2.0, 0.5, -0.2])  # any length: normalised
     all_ = lmap.cloud(R, t, 4.0)

@@ -525,6 +525,10 @@ _BB = MAP_BITS - BRICK_BITS  # bits per axis of a brick key
 _LOW = BRICK - 1
 #: Direct-mapped cache of the bricks met recently in an insert (a power of two).
 BRICK_CACHE = 64
+#: Pixel tiles are interleaved over the frames of a cycle in blocks of PHASE_BLOCK x PHASE_BLOCK
+#: tiles, so that most bricks project onto no block of the current phase (their free-space
+#: test is passed over whole).
+PHASE_BLOCK = 4
 # the lowest set bit of an int64 by de Bruijn multiplication: _CTZ[((m & -m) * _DEBRUIJN) >> 58 & 63]
 _DEBRUIJN = 0x03F79D71B4CB0A89
 _CTZ = np.zeros(64, dtype=np.int64)
@@ -596,12 +600,13 @@ def map_insert_tiles(pts, w, h, tile, start, resume, max_stride, spacing, interl
     (``tile`` x ``tile`` pixels, row-major, from tile ``start``, whose pixels before
     ``resume`` were registered already).
 
-    Sampling (organized): each tile gets a stride s, the largest power of two <= max_stride
-    with s * d <= ``spacing`` (metres), d its pixel footprint measured from its four corner
-    points (the largest corner-to-corner distance per pixel along a row or a column); s = 1
-    when a corner has no return. Of that s-lattice (rows and columns = s // 2 mod s, image
-    wide), this frame takes every ``interleave``-th row and column, at offset (phase_r,
-    phase_c) lattice steps: the interleave**2 phases of a cycle take every lattice point once.
+    Tiles: this frame takes the tiles (row, column) with row // PHASE_BLOCK = phase_r and
+    column // PHASE_BLOCK = phase_c mod ``interleave`` (the interleave**2 phases of a cycle
+    take every tile once). Sampling
+    (organized): each tile gets a stride s, the largest power of two <= max_stride with
+    s * d <= ``spacing`` (metres), d its pixel footprint measured from its four corner points
+    (the largest corner-to-corner distance per pixel along a row or a column); s = 1 when a
+    corner has no return; the tile's pixels (s // 2 + k s, s // 2 + l s) are registered.
 
     u = A p + b (voxel units, absolute: the key offset included). Points farther than sqrt(r2)
     from c (camera frame), NaN/Inf, or outside the key range are skipped and counted
@@ -610,8 +615,8 @@ def map_insert_tiles(pts, w, h, tile, start, resume, max_stride, spacing, interl
     :mod:`tunnel_perception.local_map`); every voxel met takes this ``frame``.
 
     depth[tile] receives the smallest and largest depth (z) of the tile's finite corners and
-    samples, at any range (NaN: none), for the free-space test of :func:`map_sweep`; tile 1
-    (unorganized) records none.
+    samples, at any range (NaN: none, or a tile of another phase), for the free-space test of
+    :func:`map_sweep`; tile 1 (unorganized) records none.
 
     Stops at the first point that needs a brick or a voxel beyond the table or ``max_voxels``;
     returns (tile, pixel to resume at (0: the tile's start), points added)."""
@@ -635,6 +640,11 @@ def map_insert_tiles(pts, w, h, tile, start, resume, max_stride, spacing, interl
         r0, q0 = (j // tw) * tile, (j % tw) * tile
         skip = resume if j == start else 0
         j += 1
+        if (j - 1) // tw // PHASE_BLOCK % interleave != phase_r or (j - 1) % tw // PHASE_BLOCK % interleave != phase_c:
+            if tile > 1:
+                depth[j - 1, 0] = np.nan
+                depth[j - 1, 1] = np.nan
+            continue
         s = 1
         zt, zlo = -np.inf, np.inf
         if tile > 1:
@@ -659,12 +669,10 @@ def map_insert_tiles(pts, w, h, tile, start, resume, max_stride, spacing, interl
                 s = max_stride
                 while s > 1 and s * d > spacing:
                     s //= 2
-        step = s * interleave
-        first_row = r0 + (s // 2 + s * phase_r - r0) % step
-        first_col = q0 + (s // 2 + s * phase_c - q0) % step
         rows_end, cols_end = min(r0 + tile, h), min(q0 + tile, w)
-        for row in range(first_row, rows_end, step):
-            for p in range(row * w + first_col, row * w + cols_end, step):
+        first_row, first_col = min(r0 + s // 2, rows_end - 1), min(q0 + s // 2, cols_end - 1)
+        for row in range(first_row, rows_end, s):
+            for p in range(row * w + first_col, row * w + cols_end, s):
                 x = np.float64(pts[p, 0])
                 y = np.float64(pts[p, 1])
                 z = np.float64(pts[p, 2])
@@ -781,8 +789,10 @@ def map_sweep(frame, stale_frames, ring, now, horizon, centre, r2, voxel, G, P, 
     cos(incidence). The incidence comes from the tile's depth span: tan = (zmax - zmin) fx /
     (tile zmin), the secant capped at ``max_sec`` (a tile across a depth edge has a huge span).
     View k: P[k] (3, 4) maps grid coordinates to its optical frame, intr[k] = fx, fy, cx, cy,
-    dims[k] = width, height, tiles across, tile size, depth[k] the tiles' (zmin, zmax) (NaN: no
-    return, no evidence). Deeper voxels are occluded and kept. G: grid -> map.
+    dims[k] = width, height, tiles across, tile size, interleave, phase_r, phase_c (the tiles
+    registered this frame: :func:`map_insert_tiles`), depth[k] the tiles' (zmin, zmax) (NaN: no
+    return or not registered this frame, no evidence). Deeper voxels are occluded and kept.
+    G: grid -> map.
 
     Whole bricks are passed over when their bounds rule every test out (all within the
     radius, none older than the horizon (``bmin``), none unmet for a cycle or out of view)."""
@@ -817,7 +827,9 @@ def map_sweep(frame, stale_frames, ring, now, horizon, centre, r2, voxel, G, P, 
                 oy = P[k, 1, 0] * m0 + P[k, 1, 1] * m1 + P[k, 1, 2] * m2 + P[k, 1, 3]
                 u, v = intr[k, 0] * ox / oz + intr[k, 2], intr[k, 1] * oy / oz + intr[k, 3]
                 ru, rv = intr[k, 0] * reach / (oz - reach), intr[k, 1] * reach / (oz - reach)
-                if u + ru >= -0.5 and u - ru <= dims[k, 0] - 0.5 and v + rv >= -0.5 and v - rv <= dims[k, 1] - 0.5:
+                if (u + ru >= -0.5 and u - ru <= dims[k, 0] - 0.5 and v + rv >= -0.5 and v - rv <= dims[k, 1] - 0.5
+                        and _meets_phase(u - ru, u + ru, dims[k, 0], dims[k, 3], dims[k, 4], dims[k, 6])
+                        and _meets_phase(v - rv, v + rv, dims[k, 1], dims[k, 3], dims[k, 4], dims[k, 5])):
                     carve = True
                     break
         if not (far or old or carve):
@@ -853,6 +865,15 @@ def map_sweep(frame, stale_frames, ring, now, horizon, centre, r2, voxel, G, P, 
         bmin[bi] = low
         if bcount[bi] == 0:
             map_delete_brick(bi, table, state)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _meets_phase(lo, hi, size, tile, interleave, phase):
+    """Whether the pixels [lo, hi] (clipped to [0, size)) along one image axis meet a block of
+    tiles of the current phase."""
+    first = np.int64(max(lo + 0.5, 0.0)) // tile // PHASE_BLOCK
+    last = np.int64(min(hi + 0.5, size - 1.0)) // tile // PHASE_BLOCK
+    return last - first + 1 >= interleave or (phase - first) % interleave <= last - first
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -1059,7 +1080,7 @@ def warm_up_local_map() -> float:
     P = np.zeros((1, 3, 4))
     P[0, :, :3] = np.eye(3)
     intr = np.array([[1.0, 1.0, 0.5, 0.5]])
-    dims = np.array([[2, 2, 1, 2]], dtype=np.int64)
+    dims = np.array([[2, 2, 1, 2, 1, 0, 0]], dtype=np.int64)
     ring = np.zeros(16)
     zm = np.full((1, 1, 2), 2.0, dtype=np.float32)
     map_sweep(2, 1, ring, 1.0, 5.0, np.zeros(3), 100.0, 0.1, np.eye(3), P, intr, dims, zm, 0.1, 3.0, table, state,

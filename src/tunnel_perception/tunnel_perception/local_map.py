@@ -61,8 +61,8 @@ LOCAL_MAP_PARAMS = ParamSet(
               "apart on the surface (per-tile stride from the measured pixel footprint)", greater_than=0.0,
               at_most=1.0),
         Param("map_max_stride", 8, "largest sample stride in pixels", choices=(1, 2, 4, 8)),
-        Param("map_interleave", 3, "each frame registers every n-th point of the sampling lattice per row and "
-              "column, in turn: n*n frames register all of it (1: every frame all; horizon 0 forces 1)",
+        Param("map_interleave", 3, "each frame registers the pixel tiles of every n-th row and column of tiles, "
+              "in turn: n*n frames register the whole image (1: every frame all of it; horizon 0 forces 1)",
               at_least=1, at_most=4),
         Param("map_free_space", True, "voxels that the newest frame sees through (or up to) are dropped"),
         Param("map_free_space_tolerance", 0.15, "a voxel farther than this behind the surface the newest frame sees "
@@ -143,7 +143,7 @@ class _Carve:
 
     P: np.ndarray  # (3, 4): grid coordinates -> its optical frame
     intr: np.ndarray
-    dims: tuple[int, int, int, int]  # width, height, tiles across, tile
+    dims: tuple[int, ...]  # width, height, tiles across, tile, interleave, phase_r, phase_c
     depth: np.ndarray  # (tiles, 2) float32: smallest and largest depth of each tile's returns
 
 
@@ -268,7 +268,7 @@ class LocalMap:
                 carves.append(carve)
         nonfinite, far = int(counts[0]), int(counts[1])
         counts[:] = 0
-        kernels.map_sweep(self._frame, self.interleave ** 2, self._ring, now, self.horizon_s, t, self.radius ** 2,
+        kernels.map_sweep(self._frame, 1, self._ring, now, self.horizon_s, t, self.radius ** 2,
                           self.voxel, _GRID_TO_MAP, *self._carve_arrays(carves), self.tolerance, MAX_SECANT,
                           self._table, self._state, counts)
         s = self._stats
@@ -313,7 +313,7 @@ class LocalMap:
         while start < n_tiles:
             start, resume, k = kernels.map_insert_tiles(
                 flat, w, h, tile, start, resume, self.max_stride if organized else 1, self.spacing, interleave,
-                phase_r, phase_c, A, b, c_cam, reach * reach, self._frame, self._frame - phase, self._table,
+                phase_r, phase_c, A, b, c_cam, reach * reach, self._frame, self._frame, self._table,
                 self._state, self.max_voxels, depth, self._counts)
             added += k
             if start < n_tiles:
@@ -329,7 +329,7 @@ class LocalMap:
             if intr is not None:
                 R_om = R_mo.T  # grid q -> optical: R_om (G^T q - t_mo)
                 P = np.hstack([R_om @ _GRID_TO_MAP, -(R_om @ t_mo)[:, None]])
-                carve = _Carve(P, intr, (w, h, tw, tile), depth)
+                carve = _Carve(P, intr, (w, h, tw, tile, interleave, phase_r, phase_c), depth)
         return added, truncated, evicted, carve
 
     def _pinhole(self, view: CloudView, flat: np.ndarray, w: int, h: int) -> np.ndarray | None:
@@ -352,7 +352,7 @@ class LocalMap:
         tiles = max((c.depth.shape[0] for c in carves), default=1)
         P = np.empty((v, 3, 4))
         intr = np.empty((v, 4))
-        dims = np.empty((v, 4), dtype=np.int64)
+        dims = np.empty((v, 7), dtype=np.int64)
         depth = np.full((v, tiles, 2), np.nan, dtype=np.float32)
         for i, c in enumerate(carves):
             P[i], intr[i], dims[i] = c.P, c.intr, c.dims

@@ -134,8 +134,8 @@ def bench_local_map() -> list[BenchResult]:
             w = f"D435 640x480, {world_name}"
             for what, arr in (("insert", t_ins), ("query (band crop)", t_q), ("insert + query", t_ins + t_q)):
                 p50, p99 = percentiles_ms(arr)
-                rows.append(BenchResult(g, f"{w}: {what} p50", p50, "ms", "<= 2.5 ms" if what == "insert + query" else "",
-                                        note))
+                target = "<= 2.5 ms" if what == "insert + query" else ""
+                rows.append(BenchResult(g, f"{w}: {what} p50", p50, "ms", target, note))
                 rows.append(BenchResult(g, f"{w}: {what} p99", p99, "ms", "", note))
             r50, r99 = percentiles_ms(np.array(t_rob))
             rows.append(BenchResult(g, f"{w}: robust steps 2-9 on the map's W_s p50", r50, "ms", "",
