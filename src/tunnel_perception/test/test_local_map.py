@@ -387,6 +387,22 @@ def test_two_cameras_in_one_frame():
     assert np.count_nonzero(p[:, 2] > 2.0) > 1000  # the roof overhead, from the up camera
 
 
+def test_cameras_inserted_in_turn_each_cover_their_whole_image():
+    """Each camera steps through the interleave phases on its own: two cameras inserted one
+    after the other (a frame each) register their whole images in a cycle of their own frames,
+    whatever the cycle length."""
+    up = make_mount("up", translation=[0.0, 0.0, 0.1], rotation=[0.0, -1.2, 0.0])
+    R, t = np.eye(3), np.array([0.5, 0.0, 0.0])
+    whole = LocalMap(0.05, 6.0, 10.0, interleave=1, free_space=False)
+    whole.insert([render(R, t), render(R, t, mount=up)], R, t, 0.0)
+    turns = LocalMap(0.05, 6.0, 10.0, interleave=2, free_space=False)
+    for i in range(4):
+        turns.insert([render(R, t)], R, t, 0.1 * i)
+        turns.insert([render(R, t, mount=up)], R, t, 0.1 * i + 0.05)
+    got, want = (voxel_index(to_map(m.cloud(R, t, 10.0), R, t), 0.05) for m in (turns, whole))
+    assert got == want
+
+
 # -- sampling ---------------------------------------------------------------------------------
 
 def test_the_stride_rule_keeps_the_occupied_voxels():

@@ -173,6 +173,7 @@ class LocalMap:
         self._newest: float | None = None
         self._last_pose: tuple[np.ndarray, np.ndarray] | None = None
         self._intrinsics: dict[tuple, tuple[np.ndarray | None, int]] = {}  # camera -> (pinhole, frame fitted)
+        self._views_seen: dict[tuple, int] = {}  # camera -> frames registered (its interleave phase)
         self._counts = np.zeros(3, dtype=np.int64)  # scratch of the kernels
         self._stats = LocalMapStats()
         kernels.warm_up_local_map()
@@ -305,8 +306,10 @@ class LocalMap:
         tw, th = -(-w // tile), -(-h // tile)
         n_tiles = tw * th
         depth = np.empty((n_tiles if organized else 1, 2), dtype=np.float32)
-        cycle = self.interleave ** 2
-        phase = (self._frame - 1) % cycle
+        key = ((h, w), R_bo.tobytes(), t_bo.tobytes())  # the camera
+        count = self._views_seen.get(key, 0)
+        self._views_seen[key] = count + 1
+        phase = count % self.interleave ** 2  # each camera steps through the phases, whatever the others do
         interleave = self.interleave if organized else 1
         phase_r, phase_c = phase % interleave, (phase // interleave + phase) % interleave
         added, start, resume, truncated, evicted = 0, 0, 0, False, 0
@@ -325,18 +328,17 @@ class LocalMap:
                     break
         carve = None
         if organized and self.free_space:
-            intr = self._pinhole(view, flat, w, h)
+            intr = self._pinhole(key, flat, w, h)
             if intr is not None:
                 R_om = R_mo.T  # grid q -> optical: R_om (G^T q - t_mo)
                 P = np.hstack([R_om @ _GRID_TO_MAP, -(R_om @ t_mo)[:, None]])
                 carve = _Carve(P, intr, (w, h, tw, tile, interleave, phase_r, phase_c), depth)
         return added, truncated, evicted, carve
 
-    def _pinhole(self, view: CloudView, flat: np.ndarray, w: int, h: int) -> np.ndarray | None:
+    def _pinhole(self, key: tuple, flat: np.ndarray, w: int, h: int) -> np.ndarray | None:
         """The view's pinhole: fitted once per camera (image size and mount) and checked every
         frame on a 5 x 5 lattice of its points (a cloud that is not a pinhole image is tried
         again every PINHOLE_RETRY frames)."""
-        key = ((h, w), np.asarray(view.R, dtype=np.float64).tobytes(), np.asarray(view.t, dtype=np.float64).tobytes())
         intr, tried = self._intrinsics.get(key, (None, -PINHOLE_RETRY))
         if intr is not None and kernels.pinhole_residual(flat, w, h, intr, 5) <= 0.5:
             return intr
