@@ -1,4 +1,94 @@
-"""The rolling local map of perception: DESIGN DOCSTRING (written below)."""
+"""The rolling local map of perception: every camera frame registered in the world frame ``map``.
+
+With one forward depth camera (D435, 87 x 58 deg) the vehicle sees only part of each tunnel
+cross-section 1.25-1.75 m ahead (in a pipe of radius 2.5 m none of it: the wall enters the view
+2.6 m ahead at the sides, 4.5 m ahead at the top), so the section gravity centres G1, G2 of
+Section 5.4 are biased and the vehicle wanders off the axis. Perception therefore reads its
+W_s (step 1) from this map: each frame's points, registered with the vehicle pose at the
+frame's stamp, are kept in a bounded voxel structure around the vehicle for a horizon in metres
+and seconds; the walls a section needs were seen from farther back. Usage::
+
+    lmap = LocalMap(voxel_size=0.05, radius=5.0, horizon_s=3.0)
+    pose = (R_map_base, t_map_base)                     # the vehicle AT the frame's stamp
+    if lmap.last_pose is not None and (why := pose_jump(lmap.last_pose, pose, stamp - lmap.newest_stamp,
+                                                        max_speed, max_rate)):
+        lmap.clear()                                    # relocalised: warn with `why`
+    lmap.insert(views, R_map_base, t_map_base, stamp)   # a CloudView per camera
+    W = lmap.cloud(R_map_base, t_map_base, max_range, heading=F, band=(lo, hi))  # base_link
+    AxisEstimator(...).estimate_downsampled(W, F)        # steps 2-9 (StaticCloud(W))
+
+**Data structure.** A voxel grid fixed in ``map`` (so a voxel keeps its key wherever the vehicle
+goes), voxels floor(q / voxel) of q = GRID_ROTATION @ p_map: :mod:`tunnel_perception.voxel_cloud`'s
+grid, tilted so that floor, walls and ceiling of a tunnel along map x weigh as they do in
+base_link (for other headings the walls weigh 1.41-1.63 voxels per voxel area instead of 1.63;
+the weight depends on the normal only, so opposite walls weigh the same and a complete
+section's centroid is not biased). Voxels live in bricks of 4 x 4 x 4 (the voxel hashing of
+Niessner et al. 2013, :mod:`tunnel_perception.kernels`): a small open-addressing hash of bricks
+(the probe of the one-frame grid's table, backward-shift deletion), per voxel the float32 sums
+of the points' offsets from its corner and their count (the centroid) and the number of the
+frame that last met it (its stamp: a ring of frame stamps), per brick a bitmask of its voxels
+and bounds of their frames. Neighbouring voxels share cache lines and whole bricks are culled by
+their bounds (range, band, view, age). The one-frame grid's flat table is not reused: it only
+grows within a cycle, while this one deletes every frame (expiry, free space, the cap).
+
+**Insert.** Each view's points (camera frame, read in place: PointCloud2 records of any point
+step) go optical -> base_link -> map in one affine map to voxel units, in float64; NaN/Inf and
+points farther than the radius (or the insert's ``max_range``) from the vehicle are dropped
+and counted. Organized clouds are cut into 8 x 8 pixel tiles:
+
+- *Stride*: a tile is sampled every s-th row and column, s the largest power of two <= 8 with
+  s * d <= ``sample_spacing`` * voxel (0.5), d the pixel footprint measured on the tile's four
+  corner points (the largest corner-to-corner distance per pixel: range and incidence, and a
+  depth edge inside the tile, all make it larger); s = 1 when a corner has no return. A smooth
+  surface is then sampled at most half a voxel apart, so only slivers of voxels can be missed:
+  in a lab-size pipe the stride drops 60 % of the points and misses < 3 % of the voxels, and the
+  sections' gravity centres move about as much as (1.3 times) a 1 cm shift of the grid already
+  moves them (the tests).
+- *Interleave*: each frame registers the tiles of one phase (blocks of 4 x 4 tiles, every
+  ``interleave``-th block row and column), each camera stepping through the interleave**2
+  phases by itself: a cycle of 9 frames (0.3 s at 30 Hz) registers every tile once, at a ninth
+  of the cost per frame. Whole tiles, not sparse pixels, so that each region holds the samples
+  of one frame (one frame's wavy noise, not the union of nine noise draws: thinner walls).
+
+**Revisit rule.** A voxel met for the first time in a frame restarts its sums: the latest
+frame's points replace the older ones. Accumulating (or decaying) would average older frames'
+registration error (drift, a relocalisation's residue) and older noise into the centroid; the
+newest frame is registered with the pose nearest the vehicle's present one, which is what
+steps 3-7 compare against.
+
+**Free space** (the newest frame owns what it sees). After registering, a voxel not met by
+the frame whose centroid projects onto a tile the frame registered, and lies no deeper than
+that tile's deepest return plus ``free_space_tolerance`` / cos(incidence) (incidence from the
+tile's depth span, the factor capped at 3), is dropped: what it held is gone, or was seen again
+elsewhere (a misregistered older copy of a wall, another noise draw). Deeper voxels are
+occluded and kept; tiles without returns give no evidence. So the map is a mosaic in which
+every region holds the last frame that saw it: in view, one frame; out of view (walls beside
+and behind, the top and bottom of the sections), the last frame that had them in view. The
+test needs the camera's pinhole, fitted once from the organized cloud itself (x/z against the
+column) and checked on 25 pixels every frame; unorganized clouds get none.
+
+**Expiry and bounds.** Voxels not met for ``horizon_s`` (at the newest stamp) and voxels whose
+centroid is farther than ``radius`` from the vehicle are dropped after every insert;
+``horizon_s`` 0 keeps only the latest frame (registered whole: interleave 1). ``max_voxels``
+caps the voxels and max_voxels // 8 the bricks (a surface fills 16 of a brick's 64 voxels on
+average): when either is full the oldest bricks (by the last frame that met them) not met by
+the current frame are evicted, 1/16 of the bricks at a time; a frame that alone exceeds the cap
+keeps what fits (``stats.truncated_frames``). The table is allocated once for the cap:
+:func:`worst_case_bytes` (80.5 MiB at the default 500 000 voxels, <= 200 MiB up to
+:data:`MAX_VOXELS_LIMIT`); the OS commits pages as bricks fill.
+
+**Drift.** In view the map is the newest frame, so drift matters only for what is out of view:
+its error relative to the vehicle is the drift over the time since it was last seen, bounded by
+the horizon (and by the distance: the radius). A relocalisation (a pose jump larger than motion
+explains, :func:`pose_jump`) would shift the whole out-of-view part at once: the caller clears
+the map with a warning.
+
+**Geometry.** The map must reach where the hidden parts of a section were seen: in a tunnel of
+radius r with a camera of vertical half-FOV a pitched down by b, the top of the section D ahead
+was last seen r / tan(a - b) ahead, so radius >= hypot(r / tan(a - b), r) and horizon >=
+(r / tan(a - b) - D) / speed. A level D435 in a 2.5 m pipe: 4.5 m ahead, radius 5.2 m, 3.3 s
+at 1 m/s (with radius 5 m the top and bottom of the sections stay empty and G jumps vertically).
+"""
 
 from __future__ import annotations
 

@@ -101,9 +101,10 @@ def bench_local_map() -> list[BenchResult]:
     g = "local map"
     rows: list[BenchResult] = []
     with one_blas_thread():
-        for world_name in ("pipe", "lab"):
-            frames, axis = _flight(world_name, 7.0, rng)
-            lmap = LocalMap(0.05, 5.0, 3.0)
+        flights = {name: _flight(name, 7.0, rng) for name in ("pipe", "lab")}
+        for world_name, radius, horizon in (("pipe", 5.0, 3.0), ("pipe", 6.0, 5.0), ("lab", 5.0, 3.0)):
+            frames, axis = flights[world_name]
+            lmap = LocalMap(0.05, radius, horizon)
             on_map, one_frame = AxisEstimator(), AxisEstimator()
             steady = int(STEADY_S * RATE_HZ)
             t_ins, t_q, t_rob, voxels, bricks, sizes, samples = [], [], [], [], [], [], []
@@ -130,8 +131,8 @@ def bench_local_map() -> list[BenchResult]:
                 sizes.append(W.shape[0])
                 samples.append(k)
             t_ins, t_q = np.array(t_ins), np.array(t_q)
-            note = f"{len(t_ins)} frames after {STEADY_S:g} s; voxel 5 cm, radius 5 m, horizon 3 s; 1 thread"
-            w = f"D435 640x480, {world_name}"
+            note = f"{len(t_ins)} frames after {STEADY_S:g} s; voxel 5 cm; 1 thread"
+            w = f"D435 640x480, {world_name} (radius {radius:g} m, horizon {horizon:g} s)"
             for what, arr in (("insert", t_ins), ("query (band crop)", t_q), ("insert + query", t_ins + t_q)):
                 p50, p99 = percentiles_ms(arr)
                 target = "<= 2.5 ms" if what == "insert + query" else ""
