@@ -114,6 +114,8 @@ MAX_SECANT = 3.0
 VOXELS_PER_BRICK = 8
 #: A cloud that is not a pinhole image (no free-space test) is tried again after this many frames.
 PINHOLE_RETRY = 30
+#: Cameras (image size and mount) whose interleave phase and pinhole the map keeps.
+MAX_CAMERAS = 16
 #: Frames whose stamps the map remembers (a voxel not met for this many frames has expired).
 STAMP_RING = 1 << 16
 #: The worst-case memory of a map (its table, allocated at construction) stays below this.
@@ -397,10 +399,14 @@ class LocalMap:
         n_tiles = tw * th
         depth = np.empty((n_tiles if organized else 1, 2), dtype=np.float32)
         key = ((h, w), R_bo.tobytes(), t_bo.tobytes())  # the camera
-        count = self._views_seen.get(key, 0)
-        self._views_seen[key] = count + 1
-        phase = count % self.interleave ** 2  # each camera steps through the phases, whatever the others do
-        interleave = self.interleave if organized else 1
+        interleave, phase = 1, 0
+        if organized:
+            if len(self._views_seen) > MAX_CAMERAS:  # mounts that change every frame: no memory of them
+                self._views_seen.clear()
+                self._intrinsics.clear()
+            count = self._views_seen.get(key, 0)
+            self._views_seen[key] = count + 1
+            interleave, phase = self.interleave, count % self.interleave ** 2  # each camera on its own
         phase_r, phase_c = phase % interleave, (phase // interleave + phase) % interleave
         added, start, resume, truncated, evicted = 0, 0, 0, False, 0
         while start < n_tiles:
