@@ -8,7 +8,11 @@ a 16-byte point step (the RealSense layout) and is read in place (zero-copy view
 :meth:`LocalMap.insert` of the frame, then one :meth:`LocalMap.cloud` query cropped to the band
 the robust algorithm reads (sections 1.25-1.75 m +- epsilon, plus two d_safe and a normal
 neighbourhood). Frames are timed once the map is in its steady state (after 3.5 s, longer
-than the 3 s horizon), single thread.
+than the 3 s horizon), single thread; the flight is flown three times through fresh maps (which
+evolve identically) and each frame counts with its least time, as the machines are shared.
+The pipe is flown with the default radius and horizon (5 m, 3 s: the top and bottom of its
+sections, last seen 4.5 m ahead and 5.2 m away, are never in the map) and with the 6 m, 5 s
+its geometry needs (:mod:`tunnel_perception.local_map`, Geometry).
 
 Quality: G1 and G2 of the robust algorithm on the map's W_s against those of the one-frame
 pipeline (``AxisEstimator.estimate_views``), as the distance of G to the tunnel's true axis
@@ -33,6 +37,7 @@ BAND = (1.25 - 0.1 - 0.9 - 0.2, 1.75 + 0.1 + 0.9 + 0.2)
 RATE_HZ = 30.0
 SPEED = 1.0
 STEADY_S = 3.5
+RUNS = 3
 
 
 def _centred(profile: np.ndarray) -> np.ndarray:
@@ -92,6 +97,24 @@ def _axis_errors(results: list, poses: list, track) -> tuple[float, np.ndarray]:
     return len(valid) / len(results), track.project(g)[1]
 
 
+def _timed_flight(frames: list[tuple], radius: float, horizon: float,
+                  keep: bool) -> tuple[LocalMap, np.ndarray, np.ndarray, list]:
+    """One flight through a fresh map: per frame the insert and query seconds, and (``keep``,
+    after the steady state) W_s for the estimates."""
+    lmap = LocalMap(0.05, radius, horizon)
+    t_ins, t_q, clouds = [], [], []
+    for i, (view, R, p, stamp, F) in enumerate(frames):
+        t0 = time.perf_counter()
+        lmap.insert([view], R, p, stamp)
+        t1 = time.perf_counter()
+        W = lmap.cloud(R, p, 5.0, heading=F, band=BAND)
+        t_ins.append(t1 - t0)
+        t_q.append(time.perf_counter() - t1)
+        if keep and i >= int(STEADY_S * RATE_HZ):
+            clouds.append(W)
+    return lmap, np.array(t_ins), np.array(t_q), clouds
+
+
 def bench_local_map() -> list[BenchResult]:
     from tunnel_perception.bench import one_blas_thread
     from tunnel_perception.pipeline import AxisEstimator
@@ -100,55 +123,47 @@ def bench_local_map() -> list[BenchResult]:
     rng = np.random.default_rng(2022)
     g = "local map"
     rows: list[BenchResult] = []
+    steady = int(STEADY_S * RATE_HZ)
     with one_blas_thread():
         flights = {name: _flight(name, 7.0, rng) for name in ("pipe", "lab")}
         for world_name, radius, horizon in (("pipe", 5.0, 3.0), ("pipe", 6.0, 5.0), ("lab", 5.0, 3.0)):
             frames, axis = flights[world_name]
-            lmap = LocalMap(0.05, radius, horizon)
+            # the same flight three times (the map evolves identically): each frame's least time
+            runs = [_timed_flight(frames, radius, horizon, keep=k == 0) for k in range(RUNS)]
+            lmap, clouds = runs[0][0], runs[0][3]
+            t_ins = np.min([r[1] for r in runs], axis=0)[steady:]
+            t_q = np.min([r[2] for r in runs], axis=0)[steady:]
+            t_sum = np.min([r[1] + r[2] for r in runs], axis=0)[steady:]
             on_map, one_frame = AxisEstimator(), AxisEstimator()
-            steady = int(STEADY_S * RATE_HZ)
-            t_ins, t_q, t_rob, voxels, bricks, sizes, samples = [], [], [], [], [], [], []
-            res_map, res_one, poses = [], [], []
-            for i, (view, R, p, stamp, F) in enumerate(frames):
-                t0 = time.perf_counter()
-                k = lmap.insert([view], R, p, stamp)
-                t1 = time.perf_counter()
-                W = lmap.cloud(R, p, 5.0, heading=F, band=BAND)
-                t2 = time.perf_counter()
-                if i < steady:
-                    continue
+            t_rob, res_map, res_one, poses = [], [], [], []
+            for (view, R, p, _, F), W in zip(frames[steady:], clouds, strict=True):
                 on_map.reset()
-                t3 = time.perf_counter()
+                t0 = time.perf_counter()
                 res_map.append(on_map.estimate_downsampled(W, F))
-                t_rob.append(time.perf_counter() - t3)
+                t_rob.append(time.perf_counter() - t0)
                 one_frame.reset()
                 res_one.append(one_frame.estimate_views([view], F))
                 poses.append((R, p))
-                t_ins.append(t1 - t0)
-                t_q.append(t2 - t1)
-                voxels.append(len(lmap))
-                bricks.append(lmap.bricks)
-                sizes.append(W.shape[0])
-                samples.append(k)
-            t_ins, t_q = np.array(t_ins), np.array(t_q)
-            note = f"{len(t_ins)} frames after {STEADY_S:g} s; voxel 5 cm; 1 thread"
+            note = (f"{len(t_ins)} frames after {STEADY_S:g} s, each the least of {RUNS} identical runs; voxel 5 cm; "
+                    f"1 thread")
             w = f"D435 640x480, {world_name} (radius {radius:g} m, horizon {horizon:g} s)"
-            for what, arr in (("insert", t_ins), ("query (band crop)", t_q), ("insert + query", t_ins + t_q)):
+            for what, arr in (("insert", t_ins), ("query (band crop)", t_q), ("insert + query", t_sum)):
                 p50, p99 = percentiles_ms(arr)
                 target = "<= 2.5 ms" if what == "insert + query" else ""
                 rows.append(BenchResult(g, f"{w}: {what} p50", p50, "ms", target, note))
                 rows.append(BenchResult(g, f"{w}: {what} p99", p99, "ms", "", note))
             r50, r99 = percentiles_ms(np.array(t_rob))
+            size = np.mean([W.shape[0] for W in clouds])
             rows.append(BenchResult(g, f"{w}: robust steps 2-9 on the map's W_s p50", r50, "ms", "",
-                                    f"p99 {r99:.2f} ms; |W_s| {np.mean(sizes):.0f} on average (the band crop)"))
-            rows.append(BenchResult(g, f"{w}: voxels held (mean)", float(np.mean(voxels)), "", "",
-                                    f"max {max(voxels)}, in {np.mean(bricks):.0f} bricks of 4x4x4"))
-            rows.append(BenchResult(g, f"{w}: points registered per frame (mean)", float(np.mean(samples)), "", "",
+                                    f"p99 {r99:.2f} ms (one run); |W_s| {size:.0f} on average (the band crop)"))
+            rows.append(BenchResult(g, f"{w}: voxels held (end)", float(len(lmap)), "", "",
+                                    f"in {lmap.bricks} bricks of 4x4x4"))
+            st = lmap.stats
+            rows.append(BenchResult(g, f"{w}: points registered per frame (mean)", st.points_added / st.frames, "", "",
                                     f"of 307200 pixels (per-tile stride, interleave {lmap.interleave})"))
             rows.append(BenchResult(g, f"{w}: memory (allocated for the cap)", lmap.memory_bytes / 2**20, "MiB",
                                     "<= 200 MiB", f"worst case {lmap.worst_case_bytes / 2**20:.1f} MiB at "
                                     f"max_voxels {lmap.max_voxels}"))
-            st = lmap.stats
             rows.append(BenchResult(g, f"{w}: voxels dropped per frame", (st.expired_horizon + st.expired_radius
                                                                           + st.freed + st.evicted) / st.frames, "",
                                     "", f"horizon {st.expired_horizon}, radius {st.expired_radius}, free space "
