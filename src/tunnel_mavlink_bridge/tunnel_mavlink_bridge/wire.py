@@ -23,11 +23,18 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # imported after MAVLINK20 is set
 
-from tunnel_navigation.errors import InputError
+from tunnel_common.errors import InputError
 
 DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
 mavlink: Any = mavutil.mavlink
+
+
+def text_field(raw: Any) -> str:
+    """A MAVLink char[] field (STATUSTEXT.text, PARAM_VALUE.param_id) as a str: NUL padding and spaces stripped."""
+    if isinstance(raw, bytes | bytearray):
+        raw = raw.decode("utf-8", errors="replace")
+    return str(raw).rstrip("\x00").strip()
 
 #: Unsigned messages accepted even when signing is on (the MAVLink guide's advice: radio status
 #: from a modem cannot be signed). Nothing that commands or informs the flight is in here.
