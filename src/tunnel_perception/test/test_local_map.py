@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix
+from tunnel_common.errors import InputError
+from tunnel_common.geometry import quat_from_rpy, quat_to_matrix
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.local_map import (

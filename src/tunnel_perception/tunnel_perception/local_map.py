@@ -99,8 +99,8 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_navigation.errors import InputError
-from tunnel_navigation.params import Param, ParamSet
+from tunnel_common.errors import InputError
+from tunnel_common.params import Param, ParamSet
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.voxel_cloud import GRID_ROTATION

@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from tunnel_navigation.benchmarking import BenchResult, percentiles_ms
+from tunnel_bench.results import BenchResult, percentiles_ms
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.local_map import LocalMap
 from tunnel_perception.pointcloud2 import decode_view, encode
@@ -51,7 +51,7 @@ def _centred(profile: np.ndarray) -> np.ndarray:
 def _flight(world_name: str, seconds: float, rng: np.random.Generator) -> tuple[list[tuple], np.ndarray]:
     """[(view, R_map_base, t_map_base, stamp, F_base)] of a flight along the tunnel's axis, and
     the axis."""
-    from tunnel_navigation.geometry import quat_from_rpy, quat_to_matrix, unit
+    from tunnel_common.geometry import quat_from_rpy, quat_to_matrix, unit
     from tunnel_perception.rig import make_mount
     from tunnel_sim import tunnel_mesh as tm
     from tunnel_sim.depth_camera import D435, DepthCamera, optical_pose
@@ -116,7 +116,7 @@ def _timed_flight(frames: list[tuple], radius: float, horizon: float,
 
 
 def bench_local_map() -> list[BenchResult]:
-    from tunnel_perception.bench import one_blas_thread
+    from tunnel_bench.perception import one_blas_thread
     from tunnel_perception.pipeline import AxisEstimator
     from tunnel_sim.scoring import AxisTrack
 
