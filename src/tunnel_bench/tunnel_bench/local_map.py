@@ -161,8 +161,8 @@ def bench_local_map() -> list[BenchResult]:
             st = lmap.stats
             rows.append(BenchResult(g, f"{w}: points registered per frame (mean)", st.points_added / st.frames, "", "",
                                     f"of 307200 pixels (per-tile stride, interleave {lmap.interleave})"))
-            rows.append(BenchResult(g, f"{w}: memory (allocated for the cap)", lmap.memory_bytes / 2**20, "MiB",
-                                    "<= 200 MiB", f"worst case {lmap.worst_case_bytes / 2**20:.1f} MiB at "
+            rows.append(BenchResult(g, f"{w}: memory (allocated for the cap)", lmap.memory_bytes / 1e6, "MB",
+                                    "<= 200 MB", f"worst case {lmap.worst_case_bytes / 1e6:.1f} MB at "
                                     f"max_voxels {lmap.max_voxels}"))
             rows.append(BenchResult(g, f"{w}: voxels dropped per frame", (st.expired_horizon + st.expired_radius
                                                                           + st.freed + st.evicted) / st.frames, "",

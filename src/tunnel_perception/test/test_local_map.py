@@ -118,7 +118,7 @@ def test_bad_arguments_raise_one_clear_value_error(kwargs, word):
 
 
 def test_worst_case_memory_stays_within_the_budget():
-    assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES == 200 * 2**20
+    assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES == 200_000_000
     lmap = LocalMap(0.05, 5.0, 3.0, 100_000)
     assert lmap.memory_bytes <= lmap.worst_case_bytes == worst_case_bytes(100_000)
 

@@ -74,7 +74,7 @@ caps the voxels and max_voxels // 8 the bricks (a surface fills 16 of a brick's 
 average): when either is full the oldest bricks (by the last frame that met them) not met by
 the current frame are evicted, 1/16 of the bricks at a time; a frame that alone exceeds the cap
 keeps what fits (``stats.truncated_frames``). The table is allocated once for the cap:
-:func:`worst_case_bytes` (80.5 MiB at the default 500 000 voxels, <= 200 MiB up to
+:func:`worst_case_bytes` (84.4 MB at the default 500 000 voxels, <= 200 MB up to
 :data:`MAX_VOXELS_LIMIT`); the OS commits pages as bricks fill.
 
 **Drift.** In view the map is the newest frame, so drift matters only for what is out of view:
@@ -119,7 +119,7 @@ MAX_CAMERAS = 16
 #: Frames whose stamps the map remembers (a voxel not met for this many frames has expired).
 STAMP_RING = 1 << 16
 #: The worst-case memory of a map (its table, allocated at construction) stays below this.
-MEMORY_BUDGET_BYTES = 200 * 2**20
+MEMORY_BUDGET_BYTES = 200_000_000
 _GRID_TO_MAP = np.ascontiguousarray(GRID_ROTATION.T)
 
 
@@ -137,7 +137,7 @@ def worst_case_bytes(max_voxels: int) -> int:
 
 
 #: The largest max_voxels within MEMORY_BUDGET_BYTES.
-MAX_VOXELS_LIMIT = 1_200_000
+MAX_VOXELS_LIMIT = 1_150_000
 assert worst_case_bytes(MAX_VOXELS_LIMIT) <= MEMORY_BUDGET_BYTES < worst_case_bytes(MAX_VOXELS_LIMIT + 50_000)
 
 LOCAL_MAP_PARAMS = ParamSet(
