@@ -20,8 +20,8 @@ from tunnel_bench.results import BenchResult
 HELP = "print performance figures (never asserted): step costs, latencies, rates"
 
 #: Modules whose ``BENCHES`` are collected, in print order.
-BENCH_MODULES = ("tunnel_bench.kinematic", "tunnel_bench.perception", "tunnel_bench.control", "tunnel_bench.mavlink",
-                 "tunnel_bench.bags", "tunnel_bench.graph")
+BENCH_MODULES = ("tunnel_bench.kinematic", "tunnel_bench.perception", "tunnel_bench.local_map", "tunnel_bench.control",
+                 "tunnel_bench.mavlink", "tunnel_bench.bags", "tunnel_bench.graph")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -29,8 +29,9 @@ OPTICAL = ((BODY - FRONT.t_base_optical) @ FRONT.R_base_optical).astype(np.float
 
 
 def core(**params) -> tuple[PerceptionCore, list[tuple[str, str]]]:
+    """A core on one frame at a time (no local map) unless the params say otherwise."""
     warnings: list[tuple[str, str]] = []
-    return PerceptionCore(params, [FRONT], warn=lambda k, t: warnings.append((k, t))), warnings
+    return PerceptionCore({"map_horizon": 0.0, **params}, [FRONT], warn=lambda k, t: warnings.append((k, t))), warnings
 
 
 def test_a_cloud_in_the_optical_frame_and_the_same_cloud_in_base_link_give_the_same_estimate():
@@ -75,7 +76,7 @@ def test_the_rate_budget_processes_a_burst_then_one_cloud_per_period():
 
 def test_clouds_older_than_max_age_are_not_merged():
     up = make_mount("up", rotation=(0.0, -1.2, 0.0))
-    c = PerceptionCore({"max_age": 0.3}, [FRONT, up])
+    c = PerceptionCore({"max_age": 0.3, "map_horizon": 0.0}, [FRONT, up])
     c.on_cloud("front", OPTICAL, 10 * NS, "front_optical", now=0.0)
     c.on_cloud("up", OPTICAL, 9 * NS, "up_optical", now=0.0)  # a second older: not merged
     out = c.poll(0.0).output
@@ -116,3 +117,66 @@ def test_a_malformed_cloud_is_counted_and_the_last_good_one_stays():
     c.on_malformed("front", "no z field")
     assert c.counts.malformed == 1 and warnings[-1][0] == "malformed"
     assert c.poll(0.0).output is not None
+
+
+# --- the local map ---------------------------------------------------------------------------------
+
+def camera_view(x: float, radius: float = 1.2, n: int = 60000, seed: int = 0) -> np.ndarray:
+    """What a forward D435 (87 x 58 deg) at (x, 0, 0) sees of a pipe of ``radius`` along +x (axis
+    through y = z = 0): the wall points inside its field of view within 6 m, in base_link."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(x - 1.0, x + 8.0, n)
+    a = rng.uniform(0, 2 * math.pi, n)
+    pts = np.stack([u - x, radius * np.cos(a), radius * np.sin(a)], axis=1)
+    ahead = pts[:, 0] > 0.05
+    yaw = np.abs(np.arctan2(pts[:, 1], pts[:, 0])) < math.radians(43.5)
+    pitch = np.abs(np.arctan2(pts[:, 2], pts[:, 0])) < math.radians(29.0)
+    near = np.linalg.norm(pts, axis=1) < 6.0
+    return pts[ahead & yaw & pitch & near].astype(np.float32)
+
+
+def fly_pipe(core: PerceptionCore, xs, with_pose: bool = True) -> list:
+    """Frames at x along the pipe, 10 Hz, the vehicle level and facing +x."""
+    outs = []
+    for i, x in enumerate(xs):
+        t = 10.0 + 0.1 * i
+        if with_pose:
+            core.on_pose(t, (x, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), now=t)
+        core.on_velocity((1.0, 0.0, 0.0), now=t)
+        core.on_cloud("body", camera_view(x, seed=i), int(round(t * NS)), "base_link", now=t)
+        outs.append(core.poll(t).output)
+    return outs
+
+
+BODY_CAM = make_mount("body")
+
+
+def test_the_local_map_completes_the_cross_sections_one_camera_sees():
+    one = PerceptionCore({"map_horizon": 0.0}, [BODY_CAM])
+    mapped = PerceptionCore({"map_horizon": 6.0, "map_radius": 6.0}, [BODY_CAM])
+    xs = np.arange(0.0, 4.0, 0.1)
+    single, merged = fly_pipe(one, xs)[-1].result, fly_pipe(mapped, xs)[-1].result
+    assert merged.valid and len(mapped.map) > 0 and mapped.counts.unregistered == 0
+    off_axis = lambda r: float(np.hypot(r.g1[1], r.g1[2]))  # noqa: E731
+    assert off_axis(merged) < 0.08  # the whole ring: its centre is the axis
+    # one frame sees only the ring's parts inside the field of view: the centroid is biased
+    assert not single.valid or off_axis(single) > 2 * off_axis(merged)
+
+
+def test_clouds_without_a_pose_are_never_put_in_the_map():
+    core = PerceptionCore({"map_horizon": 6.0}, [BODY_CAM], warn=lambda k, t: None)
+    outs = fly_pipe(core, np.arange(0.0, 1.0, 0.1), with_pose=False)
+    assert len(core.map) == 0 and core.counts.unregistered == 10 and core.counts.one_frame == 10
+    assert all(o is not None for o in outs)  # still estimating: one frame at a time
+
+
+def test_a_pose_jump_clears_the_map_with_a_warning():
+    warnings: list[tuple[str, str]] = []
+    core = PerceptionCore({"map_horizon": 6.0}, [BODY_CAM], warn=lambda k, t: warnings.append((k, t)))
+    fly_pipe(core, np.arange(0.0, 1.0, 0.1))
+    assert len(core.map) > 0
+    t = 20.0  # 9 s later, 50 m away: a relocalisation, not motion
+    core.on_pose(t, (50.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), now=t)
+    core.on_cloud("body", camera_view(1.0), int(t * NS), "base_link", now=t)
+    core.poll(t)
+    assert core.counts.map_clears == 1 and any(k == "jump" and "relocalisation" in m for k, m in warnings)

@@ -12,21 +12,22 @@ from tunnel_perception.junctions import RoutePolicy, angular_coverage, is_juncti
 from tunnel_perception.sections import extract_sections
 from tunnel_perception.sizing import SectionSizer, section_radius
 
-RNG = np.random.default_rng(3)
 D = np.array([1.25, 1.5, 1.75])
 EYE = np.eye(3)
 
 
-def pipe(x0: float, x1: float, radius: float = 1.0, n: int = 20000) -> np.ndarray:
-    x = RNG.uniform(x0, x1, n)
-    a = RNG.uniform(0, 2 * math.pi, n)
+def pipe(x0: float, x1: float, radius: float = 1.0, n: int = 20000, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(x0, x1, n)
+    a = rng.uniform(0, 2 * math.pi, n)
     return np.stack([x, radius * np.cos(a), radius * np.sin(a)], axis=1)
 
 
-def t_junction(centre_x: float, radius: float = 1.0) -> np.ndarray:
+def t_junction(centre_x: float, radius: float = 1.0, seed: int = 3) -> np.ndarray:
     """A pipe along x whose left wall opens at centre_x into a square branch along +y (floor, roof,
     the two side walls of the branch out to y = 6)."""
-    main = pipe(-2.0, 8.0, radius)
+    RNG = np.random.default_rng(seed + 1)
+    main = pipe(-2.0, 8.0, radius, seed=seed)
     gap = (main[:, 1] > 0.3) & (np.abs(main[:, 0] - centre_x) < radius)
     main = main[~gap]
     n = 6000
@@ -88,8 +89,9 @@ def test_a_straight_pipe_is_no_junction_and_its_centroids_are_kept():
     assert p.state.junctions == 0 and p.ended is None
 
 
-def test_a_t_junction_is_passed_straight_on_by_default():
-    world = t_junction(centre_x=4.0)
+@pytest.mark.parametrize("seed", [3, 4, 5])
+def test_a_t_junction_is_passed_straight_on_by_default(seed):
+    world = t_junction(centre_x=4.0, seed=seed)
     p = policy()
     runs = fly(p, world, np.arange(0.0, 7.0, 0.1))
     modes = [m for _, m, _ in runs]
@@ -133,7 +135,8 @@ def test_told_left_it_turns_into_the_branch_once_abreast_of_it():
 def test_an_open_space_ends_the_mission():
     """A pipe that opens into a 20 m chamber: floor only around the axis line."""
     n = 40000
-    floor = np.stack([RNG.uniform(3.0, 23.0, n), RNG.uniform(-10.0, 10.0, n), np.full(n, -1.0)], axis=1)
+    rng = np.random.default_rng(5)
+    floor = np.stack([rng.uniform(3.0, 23.0, n), rng.uniform(-10.0, 10.0, n), np.full(n, -1.0)], axis=1)
     world = np.vstack([pipe(-2.0, 3.0), floor])
     p = policy()
     ended_at = next((x for x, _, _ in fly(p, world, np.arange(0.0, 12.0, 0.2)) if p.ended), None)
@@ -149,18 +152,33 @@ def test_routes_are_validated_and_replaced():
         p.set_route(["back"])
 
 
-def test_the_sizer_scales_with_the_radius_only_when_asked():
+def test_the_sizer_moves_the_sections_out_to_the_nearest_whole_cross_section():
+    """A 2.5 m pipe of which only what a forward camera sees from the origin is known (58 deg
+    vertical field): the near rings hold a band of the walls, the ring from ~4.5 m on is whole."""
     base = np.array([1.25, 1.5, 1.75])
-    fixed = SectionSizer({}, base, 5.0)
-    sec, _ = sections(pipe(-2, 8, radius=2.5), np.zeros(3))
-    for t in range(5):
-        fixed.update(sec.points, sec.labels, 5, float(t))
-    assert fixed.radius == pytest.approx(2.5, abs=0.05) and fixed.settled
-    np.testing.assert_array_equal(fixed.geometry().distances, base)
+    world = pipe(-2, 12, radius=2.5, n=60000)
+    seen = world[(world[:, 0] > 0) & (np.abs(np.arctan2(world[:, 2], world[:, 0])) < math.radians(29))
+                 & (np.abs(np.arctan2(world[:, 1], world[:, 0])) < math.radians(43.5))]
     auto = SectionSizer({"section_sizing": "auto"}, base, 5.0)
-    auto.update(sec.points, sec.labels, 5, 0.0)
-    geo = auto.geometry()
-    assert geo.distances[0] > base[0] and geo.max_range >= 5.0
+    auto.radius = 2.5
+    geo = auto.geometry(seen, X, 0.1, 5)
+    assert 4.0 <= geo.distances[0] <= 5.0, geo.distances  # 2.5 / tan(29 deg) = 4.5 m
+    np.testing.assert_allclose(np.diff(geo.distances), np.diff(base))
+    assert geo.max_range >= math.hypot(geo.distances[-1], 5.0) - 0.2
+    # the whole pipe known (the local map after a while): back in, one step a cycle
+    steps = [auto.geometry(world, X, 0.1, 5).distances[0] for _ in range(20)]
+    assert steps[0] == pytest.approx(geo.distances[0] - 0.25) and steps[-1] == pytest.approx(1.25)
+    fixed = SectionSizer({"section_sizing": "fixed"}, base, 5.0)
+    np.testing.assert_array_equal(fixed.geometry(seen, X, 0.1, 5).distances, base)
+
+
+def test_the_radius_is_measured_and_held_in_a_junction():
+    base = np.array([1.25, 1.5, 1.75])
+    sec, _ = sections(pipe(-2, 8, radius=2.5), np.zeros(3))
+    sizer = SectionSizer({}, base, 5.0)
+    for t in range(5):
+        sizer.update(sec.points, sec.labels, 5, float(t))
+    assert sizer.radius == pytest.approx(2.5, abs=0.05) and sizer.settled
     held = SectionSizer({}, base, 5.0)
     held.update(sec.points, sec.labels, 5, 0.0, hold=True)
-    assert held.radius is None
+    assert held.radius is None and not held.settled

@@ -14,12 +14,21 @@ clock, the bag's, the simulation's (``now``, seconds); stamps are integer nanose
   ``rate_hz`` is the most estimates per second on average; a camera at ``rate_hz`` whose clouds
   arrive unevenly still has every cloud processed.
 - **Merge.** The clouds of all cameras whose stamps are within ``max_age`` of the newest are merged
-  (each in base_link with its mount) and the estimator runs on them.
+  (each in base_link with its mount).
+- **Local map** (:mod:`tunnel_perception.local_map`, ``map_horizon`` > 0). Each cloud is registered
+  with the vehicle pose at its own stamp (``/vehicle/pose``, interpolated from a short history)
+  into a rolling voxel map in ``map``; the estimator runs on the map's voxels around the vehicle
+  (W_s), so one forward camera gives whole cross-sections (walls seen from farther back). A cloud
+  without a pose at its stamp is never registered; when the newest cloud has none the cycle runs
+  on that cloud alone (the paper's one-frame method) and the status says so. A pose that jumps
+  farther than motion explains (a relocalisation) clears the map with a warning. ``map_horizon`` 0:
+  always the one-frame method.
 - **Heading F.** The vehicle velocity (``/vehicle/velocity``, in map) rotated into base_link with
   the attitude of the newest pose; unknown (F = body x) when either is older than
   ``velocity_timeout``.
-- **Sections sized to the tunnel** (:mod:`tunnel_perception.sizing`): D_i and the range follow the
-  radius the sections measure (``section_sizing``: auto, or fixed as given).
+- **Sections sized to the tunnel** (:mod:`tunnel_perception.sizing`, with the local map): the
+  sections move out to the nearest whole cross-section and the range follows the tunnel radius
+  (``section_sizing``: auto, or fixed as given).
 - **Junctions and open spaces** (:mod:`tunnel_perception.junctions`): with the vehicle pose at the
   cloud's stamp (``/vehicle/pose``, a short history) the route policy keeps the axis line in map,
   detects junctions, flies straight on (mode M3) or turns into the branch the route names, and
@@ -41,13 +50,14 @@ import numpy as np
 
 from tunnel_common.errors import InputError
 from tunnel_common.geometry import quat_to_matrix, unit
-from tunnel_common.params import Param, ParamSet
+from tunnel_common.params import Param, ParamSet, require
 from tunnel_common.poses import Pose, PoseHistory
 from tunnel_perception.cloud_ops import CloudView
 from tunnel_perception.junctions import JUNCTION_PARAMS, RoutePolicy, RouteState
-from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult
+from tunnel_perception.local_map import LOCAL_MAP_PARAMS, LocalMap, pose_jump
+from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult, heading_from
 from tunnel_perception.rig import CameraMount
-from tunnel_perception.robust import step2_section_distances
+from tunnel_perception.robust import neighbourhood_reach, step2_section_distances
 from tunnel_perception.sizing import SIZING_PARAMS, SectionSizer
 
 #: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
@@ -70,7 +80,14 @@ CORE_PARAMS = ParamSet("perception core", (
           greater_than=0.0),
     Param("pose_max_extrapolation", 0.15, "a cloud newer than the latest pose by more than this has no pose", "s",
           at_least=0.0),
-)).merged(PERCEPTION_PARAMS, SIZING_PARAMS, JUNCTION_PARAMS, name="perception")
+    Param("map_max_speed", 5.0, "a pose that moved faster than this since the last frame is a relocalisation: the "
+          "local map is cleared", "m/s", greater_than=0.0),
+    Param("map_max_rate", 3.0, "likewise for the attitude", "rad/s", greater_than=0.0),
+), relations=(
+    lambda p: require(p["map_horizon"] == 0 or p["voxel_size"] > 0,
+                      "the local map (map_horizon > 0) needs voxel_size > 0 (or set map_horizon 0: one frame)"),
+)).merged(PERCEPTION_PARAMS, LOCAL_MAP_PARAMS.with_defaults(map_radius=6.0, map_horizon=15.0), SIZING_PARAMS,
+          JUNCTION_PARAMS, name="perception")
 
 
 class FrameError(InputError):
@@ -119,6 +136,9 @@ class PerceptionCounts:
     wrong_frame: int = 0
     not_merged: int = 0
     invalid: int = 0
+    unregistered: int = 0  # clouds not put in the local map: no pose at their stamp
+    one_frame: int = 0  # cycles on the newest clouds alone for want of a pose (with the map on)
+    map_clears: int = 0
     per_camera: dict[str, int] = field(default_factory=dict)
 
 
@@ -148,6 +168,8 @@ class PerceptionCore:
                                   p["max_range"])
         self.route = RoutePolicy(p)
         self.poses = PoseHistory(p["pose_history"], p["pose_max_extrapolation"])
+        self.map = LocalMap.from_params(p) if p["map_horizon"] > 0 else None
+        self._map_pose: tuple[float, np.ndarray, np.ndarray] | None = None  # the last registered frame's
         self.travelled = 0.0  # metres between the poses of successive cycles
         self._last_position: np.ndarray | None = None
         self.slots = {m.name: _Slot(m) for m in self.mounts}
@@ -252,9 +274,9 @@ class PerceptionCore:
             return Poll(output=self.process(now))
         return Poll(retry_in=(1.0 - self._tokens) / rate)
 
-    def _views(self) -> tuple[list[CloudView], int]:
-        """The newest clouds within max_age of the newest one, placed in base_link, and the newest
-        stamp among them."""
+    def _views(self) -> tuple[list[tuple[CloudView, int, bool]], int]:
+        """The newest clouds within max_age of the newest one, placed in base_link, with their stamps
+        and whether each is new since the last cycle; and the newest stamp among them."""
         fresh = [s for s in self.slots.values() if s.points is not None]
         if not fresh:
             return [], 0
@@ -273,7 +295,7 @@ class PerceptionCore:
                     self._warn("frame", str(exc))
                 slot.points = None  # never merged again
                 continue
-            views.append(view)
+            views.append((view, slot.stamp_ns, not slot.processed))
             stamp = max(stamp, slot.stamp_ns)
         return views, stamp
 
@@ -288,24 +310,38 @@ class PerceptionCore:
             return None
         counting = self.counting
         pose = self.poses.at(stamp * 1e-9)
+        mapped = self.map is not None and self._register(views) and pose is not None
+        if self.map is not None and not mapped:
+            self.counts.one_frame += 1
+            self._warn("map", "no vehicle pose at the cloud's stamp: this cycle runs on the newest clouds alone "
+                       "(the local map is not updated)")
         heading, select = None, None
-        if pose is not None and counting and self.sizer.settled:
+        if mapped and counting and self.sizer.settled:  # junctions need whole cross-sections: the map's
             R, t = quat_to_matrix(pose.orientation), pose.position
             if self._last_position is not None:
                 self.travelled += float(np.linalg.norm(t - self._last_position))
             self._last_position = t.copy()
-            self.route.seed(R, t, np.array([1.0, 0.0, 0.0]))
             heading = self.route.begin(R, t, self.travelled, self.sizer.radius)
             min_points = self.p["min_section_points"]
             select = lambda sec, g: self.route.select(sec, g, min_points)  # noqa: E731
-        result = self.estimator.estimate_views(views, self.velocity_base(now), heading=heading,
-                                               geometry=self.sizer.geometry(), select=select)
+        velocity = self.velocity_base(now)
+        if mapped:
+            R, t = quat_to_matrix(pose.orientation), pose.position
+            F = self.estimator.heading(velocity) if heading is None else heading_from(heading, 0.0)
+            reach = self._reach()
+            W = self.map.cloud(R, t, self.sizer.query_range, heading=F, band=(-reach, self.sizer.query_range))
+            geometry = self.sizer.geometry(W, F, self.p["epsilon"], self.p["min_section_points"],
+                                           limit=self.p["map_radius"] - reach)
+            result = self.estimator.estimate_cloud(W, velocity, heading=heading, geometry=geometry, select=select)
+        else:
+            result = self.estimator.estimate_views([v for v, _, _ in views], velocity, heading=heading,
+                                                   geometry=self.sizer.fixed(), select=select)
         route_state = self.route.state if select is not None else None
         if select is not None:
             self.route.accept(result.g1, result.g2)
         in_junction = route_state is not None and route_state.mode != "tunnel"
         self.sizer.update(result.section_points, result.section_labels, self.p["min_section_points"],
-                          now, hold=in_junction or not counting)
+                          now, hold=in_junction or not counting, heading=result.heading)
         if not counting:  # step 9 counts only in flight along the tunnel (count_states)
             self.estimator.reset()
         self.counts.processed += 1
@@ -320,6 +356,37 @@ class PerceptionCore:
         terminated_now = terminated and not self.terminated
         self.terminated = self.terminated or terminated_now
         return PerceptionOutput(result, stamp, counting, terminated, terminated_now, route_state, reason)
+
+    def _register(self, views: Sequence[tuple[CloudView, int, bool]]) -> bool:
+        """Put each new cloud into the local map with the pose at its stamp; False when the newest
+        has none (the map is then not used this cycle)."""
+        newest = max(st for _, st, _ in views)
+        placed = False
+        for view, st, new in sorted(views, key=lambda x: x[1]):
+            pose = self.poses.at(st * 1e-9)
+            if pose is None:
+                self.counts.unregistered += int(new)
+                continue
+            placed = placed or st == newest
+            if not new:
+                continue
+            R, t = quat_to_matrix(pose.orientation), pose.position
+            if self._map_pose is not None:
+                t0, R0, p0 = self._map_pose
+                jump = pose_jump((R0, p0), (R, t), st * 1e-9 - t0, self.p["map_max_speed"], self.p["map_max_rate"])
+                if jump is not None:
+                    self.map.clear()
+                    self.counts.map_clears += 1
+                    self._warn("jump", f"the local map is cleared: {jump} (a relocalisation?)")
+            self.map.insert([view], R, t, st * 1e-9)
+            self._map_pose = (st * 1e-9, R, t)
+        return placed
+
+    def _reach(self) -> float:
+        """How far around a point steps 5-8 read W_s: the clearance and normal neighbourhoods, the
+        path's samples (the map is cropped to the band from -reach ahead)."""
+        p = self.p
+        return p["d_safe"] + neighbourhood_reach(p["voxel_size"]) + p["push_margin"]
 
     # --- status -------------------------------------------------------------------------------
 
@@ -341,6 +408,9 @@ class PerceptionCore:
             "not_merged": c.not_merged, "invalid": c.invalid,
             "velocity_known": self.velocity_base(now) is not None,
             "tunnel_radius": self.sizer.radius if self.sizer.radius is not None else float("nan"),
+            "map_voxels": len(self.map) if self.map is not None else 0,
+            "map_memory_mb": self.map.memory_bytes / 2**20 if self.map is not None else 0.0,
+            "unregistered": c.unregistered, "one_frame": c.one_frame, "map_clears": c.map_clears,
             "junction": self.route.state.describe(),
         }
         if self.terminated:

@@ -9,7 +9,9 @@ share the primitives here:
 - the *reference line* runs through the last G1 along the axis direction averaged over the last
   ``junction_memory`` metres;
 - a cycle in which more than ``junction_fraction`` of a section's points lie farther than the
-  gate from the reference line is a junction (:func:`is_junction`);
+  gate from the reference line is a junction (:func:`is_junction`; the real stack measures from
+  each section's own tunnel line, recentred on its points near the reference line, so that a
+  bend is no junction: :func:`is_recentred_junction`);
 - straight on (M3): the sections are restricted to the corridor within the gate of the reference
   line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
   than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
@@ -40,6 +42,7 @@ import numpy as np
 
 from tunnel_common.geometry import angle_between, unit
 from tunnel_common.params import Param, ParamSet
+from tunnel_perception.robust import angular_centroids
 from tunnel_perception.sections import Sections
 
 ROUTES = ("straight", "left", "right")
@@ -88,6 +91,29 @@ def is_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: f
     return bool(np.any(n_wide > fraction * sec.counts))
 
 
+def wide_points(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> np.ndarray:
+    """Which section points lie farther than ``gate`` from their section's tunnel line: the line
+    along ``direction`` through the centroid of that section's points within the gate of the
+    reference line (point, direction). Recentred so, a bend (the ring shifted, and cut obliquely)
+    shows no wide points where a branch (points far beyond the ring) does."""
+    wide = np.zeros(len(sec.points), dtype=bool)
+    near = off_line_sq(sec.points, point, direction) <= gate * gate
+    for i in range(sec.counts.size):
+        sel = sec.labels == i
+        inside = sel & near
+        centre = sec.points[inside].mean(axis=0) if np.any(inside) else point
+        wide[sel] = off_line_sq(sec.points[sel], centre, direction) > gate * gate
+    return wide
+
+
+def is_recentred_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
+                          fraction: float) -> bool:
+    """:func:`is_junction` against each section's own tunnel line (:func:`wide_points`)."""
+    wide = wide_points(sec, point, direction, gate)
+    n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
+    return bool(np.any(n_wide > fraction * sec.counts))
+
+
 def gated_centroids(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
                     min_points: int) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Centroids of the first and last sections using only the points within ``gate`` of the
@@ -114,9 +140,11 @@ def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np
     return point + (float(np.dot(origin - point, normal)) / denom) * direction
 
 
-def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 12) -> float:
-    """Share of ``bins`` equal sectors around the line (point, direction) that hold a point: ~1 for
-    the walls of a tunnel seen all round, ~1/4 for a floor alone."""
+def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 12,
+                     share: float = 0.25) -> float:
+    """Share of ``bins`` equal sectors around the line (point, direction) that hold a fair share of
+    the points (at least ``share`` of an even spread's, so a few stray points fill no sector): ~1
+    for the walls of a tunnel seen all round, ~1/4 for a floor alone."""
     if len(points) == 0:
         return 0.0
     rel = np.asarray(points, dtype=float) - point
@@ -125,8 +153,31 @@ def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarra
         np.cross(direction, [1.0, 0.0, 0.0]))
     e2 = np.cross(direction, e1)
     a = np.arctan2(rel @ e2, rel @ e1)
-    hit = np.unique(np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins)
-    return hit.size / bins
+    counts = np.bincount(np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins, minlength=bins)
+    return float(np.count_nonzero(counts >= max(1.0, share * len(points) / bins))) / bins
+
+
+def largest_gap(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 72) -> float:
+    """The widest empty angle (radians) around the line (point, direction) among the points, in
+    steps of 2 pi / bins: 0 for a tunnel's walls seen all round, ~pi/2 where a branch leaves or
+    the roof was never seen, 2 pi without points."""
+    if len(points) == 0:
+        return 2 * math.pi
+    rel = np.asarray(points, dtype=float) - point
+    rel = rel - np.outer(rel @ direction, direction)
+    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
+        np.cross(direction, [1.0, 0.0, 0.0]))
+    e2 = np.cross(direction, e1)
+    a = np.arctan2(rel @ e2, rel @ e1)
+    filled = np.zeros(bins, dtype=bool)
+    filled[np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins] = True
+    if filled.all():
+        return 0.0
+    run, best = 0, 0
+    for f in np.concatenate([filled, filled]):  # circular: twice round
+        run = 0 if f else run + 1
+        best = max(best, run)
+    return min(best, bins) * 2 * math.pi / bins
 
 
 # --- the route policy of the real stack -------------------------------------------------------
@@ -165,6 +216,13 @@ class _Junction:
         return {k: self.sums[k] / self.counts[k] for k in self.sums}
 
 
+def _angular_centre(points: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The corridor points' centre as step 4 takes it (:func:`tunnel_perception.robust.angular_centroids`)."""
+    one = Sections(np.zeros(1), np.zeros((1, 3)), np.zeros(len(points), dtype=np.int32), points,
+                   np.array([len(points)]), points.mean(axis=0, keepdims=True))
+    return angular_centroids(one, np.zeros(3), F)[0]
+
+
 def _to_body(R: np.ndarray, t: np.ndarray, p: np.ndarray) -> np.ndarray:
     return R.T @ (np.asarray(p, dtype=float) - t)
 
@@ -187,6 +245,7 @@ class RoutePolicy:
         self.ended: str | None = None
         self._pose: tuple[np.ndarray, np.ndarray] = (np.eye(3), np.zeros(3))
         self._s = 0.0
+        self._ref_s = 0.0  # travel at the reference line's last update
         self._radius = 1.0
 
     @staticmethod
@@ -240,7 +299,7 @@ class RoutePolicy:
         if self.turn is not None:
             start, b = self.turn
             point, direction = _to_body(R, t, start), R.T @ b
-        wide = is_junction(sec, point, direction, gate, p["junction_fraction"])
+        wide = is_recentred_junction(sec, point, direction, gate, p["junction_fraction"])
         self._track(wide, sec, point, direction, gate)
         if self.junction is None or self.turn is not None:
             return g
@@ -265,7 +324,7 @@ class RoutePolicy:
             self.reference = (g1m, dm)
             self._ref_s = self._s
             return
-        a = min(1.0, max(self._s - getattr(self, "_ref_s", self._s), 0.0) / self.p["junction_memory"])
+        a = min(1.0, max(self._s - self._ref_s, 0.0) / self.p["junction_memory"])
         self._ref_s = self._s
         if angle_between(dm, self.reference[1]) < math.pi / 2:
             self.reference = (g1m, unit((1 - a) * self.reference[1] + a * dm))
@@ -313,7 +372,7 @@ class RoutePolicy:
         the nearest section still shows them."""
         R, t = self._pose
         j = self.junction
-        wide = off_line_sq(sec.points, point, direction) > gate * gate
+        wide = wide_points(sec, point, direction, gate)
         if not np.any(wide):
             return
         pts, labels = sec.points[wide], sec.labels[wide]
@@ -359,9 +418,9 @@ class RoutePolicy:
             pts = sec.points[sel]
             on_line = line_plane_intersection(point, direction, sec.origins[i], F)
             if len(pts) >= min_points and angular_coverage(pts, point, direction) >= self.p["open_coverage"]:
-                centre = pts.mean(axis=0)
-                # a corridor centroid pulled far off the line (a branch's floor in the corridor) is not used
-                out[i] = centre if np.linalg.norm(centre - on_line) <= 0.5 * self._radius else on_line
+                centre = _angular_centre(pts, F)
+                # a corridor centre pulled off the line (a branch's floor in the corridor) is not used
+                out[i] = centre if np.linalg.norm(centre - on_line) <= 0.25 * self._radius else on_line
             else:
                 open_sections += 1
                 out[i] = on_line

@@ -451,7 +451,7 @@ def compile_counts() -> tuple[int, int]:
     every kernel of the pipeline (eq. (10)'s included once it exists)."""
     from tunnel_perception import sections
 
-    kernels = (*COMPILED, *((sections._KERNEL,) if sections._KERNEL is not None else ()))
+    kernels = (*COMPILED, *LOCAL_MAP_COMPILED, *((sections._KERNEL,) if sections._KERNEL is not None else ()))
     return (sum(len(k.stats.cache_misses) for k in kernels), sum(len(k.stats.cache_hits) for k in kernels))
 
 
@@ -505,6 +505,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     n = add_sums(np.arange(3, dtype=np.int64), np.ones((3, 3)), np.ones(3), *table, 0)
     voxel_centroids(table[2], table[3], n, 10, np.zeros(3), 0.05, np.eye(3))
     rehash(*table, n, 32)
+    warm_up_local_map()  # the local map's kernels (tunnel_perception.local_map)
     _WARM = time.perf_counter() - t0
     if say is not None:
         compiled, loaded = compile_counts()

@@ -19,6 +19,7 @@ the body x axis (forward): the vehicle is hovering or its velocity is unknown.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -30,7 +31,14 @@ from tunnel_common.params import Param, ParamSet, require, strictly_increasing
 from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points
 from tunnel_perception.neighbours import NormalsFn, lazy_mean_normal, mean_normal_from
-from tunnel_perception.robust import Candidate, CentroidSelector, robust_axis, step2_section_distances, step9_counter
+from tunnel_perception.robust import (
+    CENTROIDS,
+    Candidate,
+    CentroidSelector,
+    robust_axis,
+    step2_section_distances,
+    step9_counter,
+)
 from tunnel_perception.simple import simple_axis
 from tunnel_perception.voxel_cloud import LazyVoxelCloud, StaticCloud, voxel_downsample
 
@@ -57,6 +65,8 @@ def _distances_ok(p: Mapping[str, Any]) -> str | None:
 
 
 def _range_ok(p: Mapping[str, Any]) -> str | None:
+    if p.get("section_sizing") == "auto":  # the range follows the sections (tunnel_perception.sizing)
+        return None
     far = max(p["distances"]) if p["distances"] else p["d2"]
     return require(p["max_range"] > far + p["epsilon"],
                    f"max_range ({p['max_range']:g}) must exceed the farthest section D_N + epsilon "
@@ -86,6 +96,9 @@ PERCEPTION_PARAMS = ParamSet(
         Param("normal_k", 12, "points of the neighbourhood whose PCA gives a surface normal", at_least=3),
         Param("push_margin", 0.1, "step 6 moves an invalid point by d_safe - d_g,i + push_margin", "m",
               greater_than=0.0),
+        Param("centroid", "angular", "step 4's centroid: 'points' (the paper's gravity centre) or 'angular' (the "
+              "mean of the section's 10 deg sectors around the heading line: the middle between the walls, however "
+              "unevenly they were sampled)", choices=CENTROIDS),
         Param("path_clearance", True, "the path to G1 and G2, not only the two points, keeps d_safe from W_s: "
               "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
@@ -96,6 +109,9 @@ PERCEPTION_PARAMS = ParamSet(
               "across the image (D435 640 px: 8 px blocks); whole blocks go into W_s", at_least=1),
         Param("min_speed", 0.1, "below this speed the heading F is the body x axis instead of the velocity", "m/s",
               at_least=0.0),
+        Param("heading_max_angle", 60.0, "a velocity farther than this from the body x axis (the take-off's climb, a "
+              "drift in a hover) is no flight along the tunnel: F is the body x axis (180: always the velocity, "
+              "eq. 7)", "deg", greater_than=0.0, at_most=180.0),
         Param("k_nearest", 30, "simple: points nearest to c averaged into G_a", at_least=1),
         Param("cone_deg", 10.0, "simple: half-angle of the cone 'in the direction of' i_b, +-beta", "deg",
               greater_than=0.0, less_than=90.0),
@@ -149,14 +165,18 @@ class AxisResult:
         return out
 
 
-def heading_from(velocity: np.ndarray | None, min_speed: float) -> np.ndarray:
+def heading_from(velocity: np.ndarray | None, min_speed: float, max_angle: float = math.pi) -> np.ndarray:
     """F of eq. (7) in base_link: the unit velocity, or the body x axis when the speed is below
-    ``min_speed`` or unknown (None / non-finite)."""
+    ``min_speed`` or unknown (None / non-finite), or when the velocity points farther than
+    ``max_angle`` (radians) from the body x axis: a climb after the take-off or a sideways drift in a
+    hover is no flight along the tunnel, and sections across it would cut the tunnel lengthwise."""
     if velocity is None:
         return FORWARD.copy()
     v = np.asarray(velocity, dtype=float).reshape(3)
     n = float(np.linalg.norm(v))
     if not np.isfinite(n) or n < max(min_speed, 1e-9):
+        return FORWARD.copy()
+    if float(v[0]) / n < math.cos(max_angle) - 1e-12:
         return FORWARD.copy()
     return v / n
 
@@ -192,7 +212,7 @@ class AxisEstimator:
         this cycle, ``select`` step 4's centroids (junctions, :func:`robust_axis`)."""
         t0 = time.perf_counter()
         p = self._cycle_params(geometry)
-        F = heading_from(velocity, p["min_speed"]) if heading is None else heading_from(heading, 0.0)
+        F = self.heading(velocity, p) if heading is None else heading_from(heading, 0.0)
         if p["algorithm"] == "robust":
             width = max((v.points.shape[1] for v in views if v.points.ndim == 3 and v.points.shape[0] > 1), default=1)
             block = auto_stride(width, p["block_columns"])
@@ -211,11 +231,16 @@ class AxisEstimator:
         map's voxel centroids. The same options as :meth:`estimate_views`."""
         t0 = time.perf_counter()
         p = self._cycle_params(geometry)
-        F = heading_from(velocity, p["min_speed"]) if heading is None else heading_from(heading, 0.0)
+        F = self.heading(velocity, p) if heading is None else heading_from(heading, 0.0)
         result = self._run(StaticCloud(W), F, lambda index: lazy_mean_normal(index, p["normal_k"], self.c), p,
                            select)
         result.latency_s = time.perf_counter() - t0
         return result
+
+    def heading(self, velocity: np.ndarray | None, p: Mapping[str, Any] | None = None) -> np.ndarray:
+        """F of this cycle from the velocity in base_link (:func:`heading_from` with the parameters)."""
+        p = self.p if p is None else p
+        return heading_from(velocity, p["min_speed"], math.radians(p["heading_max_angle"]))
 
     def _cycle_params(self, geometry: Any) -> dict[str, Any]:
         """The parameters of one cycle: the sizer's distances and range replace d1, d2, max_range."""

@@ -56,12 +56,51 @@ def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Se
     return np.linspace(d1, d2, n_sections)
 
 
+#: Step 4's centroid: of the points (the paper), or of the section's angular sectors around its
+#: centre (each sector's mean point weighs the same, so a wall seen densely from close by and a
+#: roof seen sparsely from afar pull alike: the middle between the walls, whatever the sampling).
+CENTROIDS = ("points", "angular")
+ANGULAR_BINS = 36
+
+
+def _sector_mean(pts: np.ndarray, centre: np.ndarray, e1: np.ndarray, e2: np.ndarray, bins: int) -> np.ndarray:
+    rel = pts - centre
+    sector = np.floor((np.arctan2(rel @ e2, rel @ e1) + np.pi) / (2 * np.pi) * bins).astype(np.int64) % bins
+    counts = np.bincount(sector, minlength=bins)
+    ok = counts > 0
+    means = np.stack([np.bincount(sector, weights=pts[:, k], minlength=bins) for k in range(3)], axis=1)
+    return (means[ok] / counts[ok, None]).mean(axis=0)
+
+
+def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: int = ANGULAR_BINS,
+                      rounds: int = 3) -> np.ndarray:
+    """(N, 3) per section the mean of the mean points of its non-empty angular sectors around the
+    section's centre (along F), the centre found by iterating from the points' centroid; NaN for an
+    empty section. A ring sampled evenly gives its centroid; one sampled densely on one side and
+    sparsely on the other gives the middle between its walls."""
+    out = np.full((sections.counts.size, 3), np.nan)
+    up = np.array([0.0, 0.0, 1.0]) if abs(float(F[2])) < 0.95 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(F, up)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(F, e1)
+    for i in range(sections.counts.size):
+        pts = sections.points[sections.labels == i]
+        if len(pts) == 0:
+            continue
+        centre = pts.mean(axis=0)
+        for _ in range(rounds):
+            centre = _sector_mean(pts, centre, e1, e2, bins)
+        out[i] = centre
+    return out
+
+
 def step3_4_sections(W: np.ndarray, c: np.ndarray, F: np.ndarray, D: np.ndarray, epsilon: float,
-                     max_range: float, min_points: int) -> tuple[Sections, np.ndarray]:
+                     max_range: float, min_points: int, centroid: str = "points") -> tuple[Sections, np.ndarray]:
     """Step 3: the sections O_i of W_s by (10) with tolerance epsilon; step 4: their centroids
-    g_i (the list L). A section with fewer than ``min_points`` points has no centroid (NaN)."""
+    g_i (the list L; ``centroid``: see :data:`CENTROIDS`). A section with fewer than ``min_points``
+    points has no centroid (NaN)."""
     sections = extract_sections(W, c, F, D, epsilon, max_range)
-    g = sections.centroids.copy()
+    g = sections.centroids.copy() if centroid == "points" else angular_centroids(sections, c, F)
     g[sections.counts < min_points] = np.nan
     return sections, g
 
@@ -181,7 +220,8 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     ``select`` may replace step 4's centroids (junctions) before steps 5-8 validate them."""
     D = step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"])
     cloud.add_slabs(F, D, p["epsilon"])
-    sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"])
+    sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"],
+                                   p.get("centroid", "points"))
     if select is not None:
         g = select(sections, g)
     present = np.flatnonzero(np.isfinite(g[:, 0]))

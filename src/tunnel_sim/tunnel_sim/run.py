@@ -23,7 +23,16 @@ from tunnel_sim import plots
 from tunnel_sim.kinematic_sim import KINEMATIC_PARAMS, FlightLog, fly_kinematic
 from tunnel_sim.outputs import TrajectoryWriter, write_json, write_trajectory
 from tunnel_sim.quadrotor_sim import QUADROTOR_SIM_PARAMS, fly_quadrotor
-from tunnel_sim.scoring import AxisTrack, WallSurface, first_inside, line_progress, nan_min, path_length, route_scores
+from tunnel_sim.scoring import (
+    AxisTrack,
+    WallSurface,
+    axis_offset_rms,
+    first_inside,
+    line_progress,
+    nan_min,
+    path_length,
+    route_scores,
+)
 from tunnel_sim.worlds import FILE_WORLD_PARAMS, SCENARIOS, World, load_world, save_world_ply
 
 SIM_PARAMS = ParamSet(
@@ -244,6 +253,9 @@ def score_flight(world: World, flight: FlightLog, params: dict[str, Any], surfac
         "heading": unit(world.heading).tolist(),
         "params": params,
     }
+    if world.axis is not None:  # how well the axis was followed: in the air (the quadrotor starts on the floor)
+        flying = ~np.isin(modes, list(NEAR_FLOOR))
+        summary["axis_offset_rms_m"] = axis_offset_rms(pos[flying], world.axis) if np.any(flying) else None
     if world.routes:
         summary["routes"] = route_scores(world, pos, surface)
     if world.open_spaces:
