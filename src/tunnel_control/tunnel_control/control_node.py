@@ -96,6 +96,7 @@ class ControlNode(Node):
         self.step_cost = LatencyStats(window=1000)
         self._last_tick: float | None = None
         self._last_state: MissionState | None = None
+        self._logged = 0  # mission history entries logged
         self.last_setpoint: Any = None
 
         self.setpoint_pub = self.create_publisher(PoseStamped, "/control/setpoint", COMMAND_QOS)
@@ -230,12 +231,16 @@ class ControlNode(Node):
             self.get_logger().info(line)
         if out.mission.state != self._last_state:
             self.state_pub.publish(String(data=out.mission.state.value))
-            text = f"mission {out.mission.state.value}: {out.mission.reason}"
-            if out.mission.state in _FAILSAFES:  # (rclpy: one severity per call site)
+            self._last_state = out.mission.state
+        entered = self.core.mission.history[self._logged:]  # every entry, also a state re-entered for a new cause
+        self._logged += len(entered)
+        for _, state, reason in entered:
+            text = f"mission {state.value}: {reason}"
+            if state in _FAILSAFES:  # (rclpy: one severity per call site)
                 self.get_logger().warning(text)
             else:
                 self.get_logger().info(text)
-            self._last_state = out.mission.state
+        if entered:
             self.status.publish()  # the reason reaches the orchestrator with the change, not a second later
         self.step_cost.add(time.perf_counter() - wall)
 
