@@ -7,10 +7,13 @@
 - ``bringup.recorder``: the bag_recorder node (its own process) recording 640 x 480 clouds
   published at 30 Hz over loopback DDS: MB/s written and messages lost; and the segmented
   writer alone (no DDS) as fast as it goes.
+- ``bringup.play``: ``tunnelnav replay --play`` of a sample-sized bag at 1x: how far behind the
+  bag's schedule the player publishes (p50, p99, max) and its wall time against the bag's.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -24,6 +27,7 @@ from tunnel_bench.results import BenchResult
 
 BAG_S = 5.0  # seconds of the 30 Hz 640 x 480 bench bag (about 560 MB)
 RECORD_S = 5.0
+PLAY_S = 5.0  # seconds of flight in the --play bench's bag
 CLOUD_BYTES = 640 * 480 * 12
 
 
@@ -120,4 +124,25 @@ def bench_recorder() -> list[BenchResult]:
     return rows
 
 
-BENCHES = {"bringup.replay": bench_replay, "bringup.recorder": bench_recorder}
+def bench_play() -> list[BenchResult]:
+    from tunnel_bringup.bag_player import PlayRecord, play_bag
+    from tunnel_bringup.sample_bag import FlightSpec, generate
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    record = PlayRecord()
+    with tempfile.TemporaryDirectory(prefix="tunnelnav_bench_") as tmp:
+        bag = Path(tmp) / "sample"
+        generate(bag, FlightSpec(max_s=PLAY_S))
+        code = play_bag(bag, rate=1.0, discovery_s=0.0, progress=False, say=lambda _: None, record=record)
+    late = np.asarray(record.lateness_s) * 1e3 if record.lateness_s else np.full(1, math.nan)
+    note = f"{record.played} messages over {record.bag_span_s:.1f} s of bag time (exit {code})"
+    return [
+        BenchResult("replay", "--play: behind the bag's schedule, p50", float(np.percentile(late, 50)), "ms", "", note),
+        BenchResult("replay", "--play: behind the bag's schedule, p99", float(np.percentile(late, 99)), "ms",
+                    "<= 10 ms", f"max {late.max():.1f} ms"),
+        BenchResult("replay", "--play: wall time / bag time at 1x", record.last_sent_s / max(record.bag_span_s, 1e-9),
+                    "x", "1.00", "the last message's send time against its bag time"),
+    ]
+
+
+BENCHES = {"bringup.replay": bench_replay, "bringup.recorder": bench_recorder, "bringup.play": bench_play}
