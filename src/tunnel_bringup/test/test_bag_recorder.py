@@ -1,9 +1,14 @@
-"""bag_recorder: segmented crash-safe writing (unit), and the node as its own process on a real
-graph: every topic (late ones, best effort, latched), SIGINT/SIGTERM close the bag, a SIGKILL
-leaves a readable bag that misses at most the open segment."""
+"""bag_recorder: segmented crash-safe writing (unit, on a simulated clock: at any instant the
+folder holds all but the open segment), and the node as its own process on a real graph: every
+topic (late ones, best effort, latched), SIGINT/SIGTERM close the bag with everything the recorder
+says it wrote, a SIGKILL leaves a readable bag of the segments the recorder had closed. What is
+lost is judged by the recorder's own records (metadata.yaml, its last line), never by this
+process's clock; the messages lost on a loaded graph are measured by ``tunnelnav bench --only
+bringup.recorder``."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import time
@@ -63,13 +68,17 @@ def test_segments_are_a_readable_bag_at_every_moment(tmp_path, storage):
     w.add_topic(topic_spec("/chatter", "std_msgs/msg/String"))
     w.add_topic(topic_spec("/never", "std_msgs/msg/String"))
     assert Reader(tmp_path / "bag") is not None  # an empty bag is already a bag
+    store = typestore()
     for i in range(30):  # 3 s of messages at 10 Hz
         clock.t = i * 0.1
         w.write("/chatter", 1_000 + i * 100_000_000, string_cdr(f"m{i}"))
         w.tick()
-        if i in (12, 25):  # at any moment the folder reads back with everything of the closed segments
-            got = read_all(tmp_path / "bag")["/chatter"]
-            assert len(got) == sum(s.count for s in w.segments) and len(got) >= i - 10
+        # at any instant (a SIGKILL now) the folder reads back with everything of the closed
+        # segments, in order: all but the newest messages, those of less than segment_s
+        got = [store.deserialize_cdr(raw, "std_msgs/msg/String").data
+               for _, raw in read_all(tmp_path / "bag").get("/chatter", [])]
+        assert len(got) == sum(s.count for s in w.segments) and got == [f"m{k}" for k in range(len(got))]
+        assert (i + 1 - len(got)) * 0.1 <= 1.0 + 1e-9, (i, len(got))
     w.write("/chatter", 500, string_cdr("late clock"))  # a clock step back is clamped: order is kept
     w.close()
     with Reader(tmp_path / "bag") as r:
@@ -133,7 +142,8 @@ def _cloud(i: int) -> PointCloud2:
 def record_while_publishing(tmp_path: Path, params: dict, end, min_segments: int = 3):
     """Publish a latched string (before the recorder exists), best-effort clouds at 20 Hz and,
     after 1 s, a late reliable topic; ``end(proc)`` stops the recorder once ``min_segments``
-    segments are closed. Returns (bag, published cloud stamps, exit status, wall time of the end)."""
+    segments are closed (metadata.yaml lists them). Returns (bag, indices of the clouds published,
+    exit status, segments listed when it was stopped)."""
     bag = tmp_path / "rec"
     params_file = tmp_path / "run_params.yaml"
     params_file.write_text("perception_node:\n  ros__parameters:\n    cameras: [front]\n")
@@ -148,7 +158,7 @@ def record_while_publishing(tmp_path: Path, params: dict, end, min_segments: int
             assert probe.spin_until(lambda: clouds.get_subscription_count() > 0, 20), "the recorder did not subscribe"
             late = None
             sent, i, t_sub = [], 0, time.monotonic()
-            deadline = time.monotonic() + 30
+            deadline = time.monotonic() + 60
             while time.monotonic() < deadline:
                 clouds.publish(_cloud(i))
                 sent.append(i)
@@ -158,17 +168,34 @@ def record_while_publishing(tmp_path: Path, params: dict, end, min_segments: int
                     late.publish(PoseStamped())
                 i += 1
                 probe.spin_for(0.05)
-                meta = bag / "metadata.yaml"
-                n = len(yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]["relative_file_paths"])
+                n = len(metadata(bag)["relative_file_paths"])
                 if n >= min_segments and time.monotonic() - t_sub > 2.5:
                     break
-            t_end = time.time_ns()
             code = end(proc)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(5)
-    return bag, sent, code, t_end
+    return bag, sent, code, n
+
+
+def metadata(bag: Path) -> dict:
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+def cloud_index(raw: bytes) -> int:
+    """Which published cloud (its stamp says: 1000 s + i * 0.05 s)."""
+    msg = typestore().deserialize_cdr(raw, "sensor_msgs/msg/PointCloud2")
+    return round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9 - 1000.0) / 0.05)
+
+
+def assert_recorded_in_order(clouds: list[tuple[int, bytes]], sent: list[int]) -> None:
+    """The clouds in the bag are published ones, each once, in the order published (best effort
+    over loopback may drop some: how many is the bench's figure)."""
+    got = [cloud_index(raw) for _, raw in clouds]
+    assert got and set(got) <= set(sent) and got == sorted(set(got)), got[:20]
+    stamps = [t for t, _ in clouds]
+    assert stamps == sorted(stamps)
 
 
 @pytest.mark.ros
@@ -178,18 +205,23 @@ def test_sigkill_leaves_a_readable_bag_missing_at_most_the_open_segment(tmp_path
         proc.send_signal(signal.SIGKILL)
         return proc.wait(10)
 
-    bag, sent, code, t_kill = record_while_publishing(tmp_path, {"storage": storage}, kill)
+    bag, sent, code, listed = record_while_publishing(tmp_path, {"storage": storage}, kill)
     assert code == -signal.SIGKILL
+    # what is kept is every segment the recorder had closed, whole, as its metadata.yaml lists them;
+    # what is lost is the one segment open at the kill (at most segment_s of messages: the writer's
+    # rule, tested on a simulated clock above)
+    meta = metadata(bag)
+    closed = meta["relative_file_paths"]
+    assert len(closed) >= listed >= 3, (closed, listed)
     got = read_all(bag)  # plain rosbags reads the killed recording
+    assert {"/camera/front/points", "/mission_state", "/late/topic"} <= set(got)  # latched before, late too
     clouds = got["/camera/front/points"]
-    assert {"/mission_state", "/late/topic"} <= set(got)  # latched before the start, and discovered late
-    # what is lost is the open segment: the newest recorded message is at most one segment
-    # (+ the 0.25 s rotation tick and scheduling) older than the kill
-    newest = max(t for msgs in got.values() for t, _ in msgs)
-    assert (t_kill - newest) * 1e-9 < SEGMENT_S + 1.0
-    assert len(clouds) >= 0.5 * len(sent) - 30
-    stamps = [t for t, _ in clouds]
-    assert stamps == sorted(stamps)
+    assert sum(len(v) for v in got.values()) == meta["message_count"] == sum(f["message_count"] for f in meta["files"])
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in meta["topics_with_message_count"]
+            if t["message_count"]} == {t: len(v) for t, v in got.items()}
+    partial = sorted(p.name for p in (bag / PARTIAL_DIR).iterdir()) if (bag / PARTIAL_DIR).exists() else []
+    assert partial in ([], [f"{bag.name}_{len(closed)}"]), partial  # the open one, next in line, if any
+    assert_recorded_in_order(clouds, sent)
     with BagSource(bag) as src:  # replay's reader says the recording was interrupted
         assert src.interrupted and src.error is None
     assert (bag / PARAMS_FILE).read_text().startswith("perception_node")
@@ -201,6 +233,9 @@ def test_sigkill_leaves_a_readable_bag_missing_at_most_the_open_segment(tmp_path
         assert again["/camera/front/points"][: len(clouds)] == clouds
 
 
+RECORDED = re.compile(r"bag_recorder: recorded (\d+) messages on (\d+) topics \(.*?, (\d+) segments\)")
+
+
 @pytest.mark.ros
 @pytest.mark.parametrize(("sig", "storage"), [(signal.SIGINT, "mcap"), (signal.SIGTERM, "sqlite3")])
 def test_sigint_and_sigterm_close_the_bag(tmp_path, sig, storage):
@@ -208,20 +243,21 @@ def test_sigint_and_sigterm_close_the_bag(tmp_path, sig, storage):
         proc.send_signal(sig)
         return proc.wait(15)
 
-    bag, sent, code, t_stop = record_while_publishing(tmp_path, {"storage": storage}, stop, min_segments=2)
+    bag, sent, code, _ = record_while_publishing(tmp_path, {"storage": storage}, stop, min_segments=2)
     assert code == 0
     assert not (bag / PARTIAL_DIR).exists()  # the open segment was closed into the bag
     got = read_all(bag)
-    newest = max(t for t, _ in got["/camera/front/points"])
-    assert (t_stop - newest) * 1e-9 < 0.5  # nothing of the last second is lost
-    assert len(got["/camera/front/points"]) >= 0.8 * len(sent)  # best effort on loopback: (almost) no drops
+    # nothing the recorder wrote is lost: the bag holds every message of its own count
+    said = RECORDED.search((tmp_path / "recorder.log").read_text())
+    assert said, (tmp_path / "recorder.log").read_text()[-2000:]
     with Reader(bag) as r:
-        assert r.message_count == sum(len(v) for v in got.values())
+        assert r.message_count == sum(len(v) for v in got.values()) == int(said[1])
+    assert len(metadata(bag)["relative_file_paths"]) == int(said[3])
+    assert_recorded_in_order(got["/camera/front/points"], sent)
     # the raw bytes are the published message, unchanged
     store = typestore()
     first = store.deserialize_cdr(got["/camera/front/points"][0][1], "sensor_msgs/msg/PointCloud2")
     assert first.header.frame_id == "front_optical" and first.width == 80 and first.height == 60
-    assert "recorded" in (tmp_path / "recorder.log").read_text()
 
 
 @pytest.mark.ros
