@@ -14,7 +14,9 @@ OWN = (1, 191)
 
 
 class ScriptedFcu:
-    """Answers each COMMAND_LONG from ``script`` (None = the command is lost), from another thread."""
+    """Answers each COMMAND_LONG from ``script`` (None = the command is lost). The first answer is
+    handed to the client before its wait begins, so that no wake-up time decides whether it came in
+    time; further answers (after IN_PROGRESS) come from another thread while the client waits."""
 
     def __init__(self, script, texts=(), ack_target=OWN):
         self.script = list(script)
@@ -27,15 +29,16 @@ class ScriptedFcu:
         self.sent.append(msg)
         answer = self.script.pop(0) if self.script else None
         if answer is not None:
-            threading.Timer(0.01, self._answer, args=(msg, answer)).start()
+            first, *later = answer if isinstance(answer, tuple) else (answer,)
+            for text in self.texts:
+                self.client.handle(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_CRITICAL, text.encode()))
+            self._ack(msg, first)
+            if later:
+                threading.Timer(0.01, lambda: [self._ack(msg, r) for r in later]).start()
         return True
 
-    def _answer(self, msg, answer) -> None:
-        results = answer if isinstance(answer, tuple) else (answer,)
-        for text in self.texts:
-            self.client.handle(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_CRITICAL, text.encode()))
-        for r in results:
-            self.client.handle(mavlink.MAVLink_command_ack_message(msg.command, r, 0, 0, *self.ack_target))
+    def _ack(self, msg, result: int) -> None:
+        self.client.handle(mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, *self.ack_target))
 
 
 def client_for(fcu: ScriptedFcu, retries: int = 3, up: bool = True) -> CommandClient:

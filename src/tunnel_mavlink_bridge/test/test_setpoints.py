@@ -163,14 +163,16 @@ def test_held_setpoint_is_repeated_then_stops_when_stale():
     s = streamer(sink, timeout=0.3)
     try:
         s.submit(make_setpoint([0, 0, 0, 1], 0.5, 0.0, 0.75))
-        time.sleep(0.6)
+        deadline = time.monotonic() + 10.0  # the stream stops once the setpoint is 0.3 s old (liveness)
+        while s.streaming and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not s.streaming and s.stats.stale_stops == 1
         n = len(sink.times)
-        # repeats on a 10 ms grid while the setpoint is fresh (0.3 s): at most 31 (fewer when the machine
-        # is loaded and the thread wakes late; the rate itself is measured by `tunnelnav bench`)
-        assert 1 <= n <= 32, n
-        assert not s.streaming and s.stats.stale_stops == 1 and s.stats.repeats == n - 1
+        # repeats on a 10 ms grid while the setpoint is fresh (0.3 s): at most 31 however late the thread
+        # wakes (fewer then; the rate itself is measured by `tunnelnav bench`)
+        assert 1 <= n <= 32 and s.stats.repeats == n - 1, n
         time.sleep(0.2)
-        assert len(sink.times) == n
+        assert len(sink.times) == n  # stopped for good
     finally:
         s.close()
 

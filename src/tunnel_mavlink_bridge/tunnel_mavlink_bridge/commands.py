@@ -123,8 +123,10 @@ class CommandClient:
             if not pending.event.wait(self.timeout):
                 continue
             deadline = self._clock() + IN_PROGRESS_TIMEOUT_S
-            while pending.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                pending.event.clear()
+            while True:
+                pending.event.clear()  # before reading the result: an ACK landing in between sets it again
+                if pending.result != mavlink.MAV_RESULT_IN_PROGRESS:
+                    break
                 remaining = deadline - self._clock()
                 if remaining <= 0 or not pending.event.wait(remaining):
                     return CommandOutcome(False, "timeout: still in progress after "
