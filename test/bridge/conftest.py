@@ -24,13 +24,21 @@ FAST_FCU = CommanderConfig(takeoff_altitude=1.0, land_speed=1.0, climb_speed=1.0
 
 
 def wait_until(condition: Callable[[], bool], timeout: float, period: float = 0.01) -> bool:
-    """Poll ``condition`` until it holds (True) or ``timeout`` s pass (False)."""
+    """Poll ``condition`` until it holds (True) or ``timeout`` s pass (False). Liveness only: the
+    timeouts are generous (>= 10x the expected time); no test reads how long it took."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if condition():
             return True
         time.sleep(period)
     return condition()
+
+
+def sim_sleep(fcu: SimFcu, seconds: float) -> None:
+    """Let ``seconds`` of the simulated FCU's own time pass (its physics may lag the wall clock on
+    a loaded machine: a check after a wall-clock sleep would see less of the flight)."""
+    t0 = fcu.snapshot().time
+    assert wait_until(lambda: fcu.snapshot().time >= t0 + seconds, 10 * seconds + 10.0), "the simulated FCU stalled"
 
 
 @pytest.fixture
@@ -199,6 +207,11 @@ def lossy_relay() -> type[LossyRelay]:
 @pytest.fixture
 def wait() -> Callable[..., bool]:
     return wait_until
+
+
+@pytest.fixture
+def fcu_sleep() -> Callable[[SimFcu, float], None]:
+    return sim_sleep
 
 
 def height(fcu: SimFcu) -> float:

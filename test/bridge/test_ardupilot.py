@@ -5,7 +5,6 @@ against the simulated ArduCopter over UDP on 127.0.0.1."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
@@ -80,10 +79,10 @@ def test_autopilot_parameter_and_defaults():
 def test_auto_detects_the_flight_stack(make_fcu, make_bridge, wait, autopilot, name, mode):
     fcu = make_fcu(autopilot=autopilot)
     bridge, _ = make_bridge(url(fcu.port), autopilot="auto")
-    assert wait(lambda: bridge.personality is not None, 3.0), "no HEARTBEAT"
+    assert wait(lambda: bridge.personality is not None, 15.0), "no HEARTBEAT"
     assert bridge.personality.name == name
-    assert wait(lambda: bridge.state.mode == mode, 2.0), bridge.state.mode
-    assert wait(lambda: bridge.streams_requested > 0, 5.0)
+    assert wait(lambda: bridge.state.mode == mode, 15.0), bridge.state.mode
+    assert wait(lambda: bridge.streams_requested > 0, 20.0)
     assert fcu.stream_rate(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED) == 50.0
     estimator = M.MAVLINK_MSG_ID_EKF_STATUS_REPORT if name == "ardupilot" else M.MAVLINK_MSG_ID_ESTIMATOR_STATUS
     assert fcu.stream_rate(estimator) == 2.0
@@ -101,7 +100,7 @@ def test_commands_wait_for_the_identification(make_bridge):
 def test_arming_refused_without_an_ekf_origin_says_why(make_fcu, make_bridge, wait):
     fcu = make_fcu(autopilot="ardupilot")
     bridge, _ = make_bridge(url(fcu.port), ekf_origin="never")
-    assert wait(lambda: bridge.personality is not None and bridge.streams_requested > 0, 5.0)
+    assert wait(lambda: bridge.personality is not None and bridge.streams_requested > 0, 20.0)
     out = bridge.arm()
     assert not out.ok and out.result == M.MAV_RESULT_FAILED
     assert out.words.startswith("failed: PreArm:") and "origin" in out.words, out.words
@@ -111,29 +110,29 @@ def test_arming_refused_without_an_ekf_origin_says_why(make_fcu, make_bridge, wa
 def test_ardupilot_vision_only_sequence(make_fcu, make_bridge, altitude_hold, wait, true_height):
     fcu = make_fcu(autopilot="ardupilot")
     bridge, rec = make_bridge(url(fcu.port))
-    assert wait(lambda: bridge.origin_state == "set", 8.0), bridge.origin_state  # origin + home at link-up
+    assert wait(lambda: bridge.origin_state == "set", 40.0), bridge.origin_state  # origin + home at link-up
     assert fcu.commander.origin == pytest.approx((-35.363261, 149.165230, 584.0), abs=1e-6)
     assert fcu.commander.home is not None
-    assert wait(lambda: bridge.state.estimator_ok is True, 3.0)
+    assert wait(lambda: bridge.state.estimator_ok is True, 15.0)
     refused = bridge.offboard()  # no setpoint stream yet
     assert not refused.ok and "no setpoint stream" in refused.words
     arm = bridge.arm()
     assert arm.ok and arm.words == "accepted"
     assert fcu.commander.params["GUID_OPTIONS"] == 0  # ArduPilot's default: thrust would be a climb rate
     with altitude_hold(bridge, rec, HOVER) as pilot:
-        assert wait(lambda: bridge.streamer.streaming, 2.0)
+        assert wait(lambda: bridge.streamer.streaming, 15.0)
         guided = bridge.offboard()
         assert guided.ok, guided.words
         assert fcu.commander.params["GUID_OPTIONS"] == 8  # set by the bridge before GUIDED_NOGPS
-        assert wait(lambda: bridge.state.mode == "GUIDED_NOGPS" and bridge.state.offboard, 2.0)
+        assert wait(lambda: bridge.state.mode == "GUIDED_NOGPS" and bridge.state.offboard, 15.0)
         pilot.target_z = 1.0
-        assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 8.0), f"did not climb: {true_height(fcu):.2f} m"
+        assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 40.0), f"did not climb: {true_height(fcu):.2f} m"
         assert bridge.state.landed is False and fcu.snapshot().mode == "GUIDED_NOGPS"
         assert abs(rec.last_pose.position[2] - true_height(fcu)) < 0.1
         land = bridge.land()
         assert land.ok, land.words
-    assert wait(lambda: bridge.state.mode == "LAND", 2.0)
-    assert wait(lambda: bridge.state.landed is True and not bridge.state.armed, 8.0), bridge.state
+    assert wait(lambda: bridge.state.mode == "LAND", 15.0)
+    assert wait(lambda: bridge.state.landed is True and not bridge.state.armed, 40.0), bridge.state
     assert bridge.disarm().ok
     assert rec.modes()[-3:] == ["STABILIZE", "GUIDED_NOGPS", "LAND"], rec.modes()
 
@@ -141,9 +140,9 @@ def test_ardupilot_vision_only_sequence(make_fcu, make_bridge, altitude_hold, wa
 def test_guided_nogps_refused_when_the_thrust_option_may_not_be_set(make_fcu, make_bridge, altitude_hold, wait):
     fcu = make_fcu(autopilot="ardupilot")
     bridge, rec = make_bridge(url(fcu.port), ardupilot_thrust_option=False)
-    assert wait(lambda: bridge.origin_state == "set", 8.0)
+    assert wait(lambda: bridge.origin_state == "set", 40.0)
     with altitude_hold(bridge, rec, HOVER):
-        assert wait(lambda: bridge.streamer.streaming, 2.0)
+        assert wait(lambda: bridge.streamer.streaming, 15.0)
         out = bridge.offboard()
     assert not out.ok and "GUID_OPTIONS is 0" in out.words and "climb rate" in out.words
     assert fcu.snapshot().mode == "STABILIZE"
@@ -152,27 +151,27 @@ def test_guided_nogps_refused_when_the_thrust_option_may_not_be_set(make_fcu, ma
 def test_ardupilot_takeoff_in_guided(make_fcu, make_bridge, wait, true_height):
     fcu = make_fcu(autopilot="ardupilot")
     bridge, _ = make_bridge(url(fcu.port), takeoff_altitude=1.0)
-    assert wait(lambda: bridge.origin_state == "set", 8.0)
+    assert wait(lambda: bridge.origin_state == "set", 40.0)
     assert bridge.arm().ok
     out = bridge.takeoff()
     assert out.ok, out.words
-    assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 8.0), true_height(fcu)
+    assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 40.0), true_height(fcu)
     assert fcu.snapshot().mode == "GUIDED"
 
 
-def test_guid_timeout_levels_and_holds_altitude(make_fcu, make_bridge, altitude_hold, wait, true_height):
+def test_guid_timeout_levels_and_holds_altitude(make_fcu, make_bridge, altitude_hold, wait, true_height, fcu_sleep):
     fcu = make_fcu(autopilot="ardupilot", guid_timeout=0.5)
     bridge, rec = make_bridge(url(fcu.port), setpoint_timeout=0.25)
-    assert wait(lambda: bridge.origin_state == "set", 8.0)
+    assert wait(lambda: bridge.origin_state == "set", 40.0)
     assert bridge.arm().ok
     with altitude_hold(bridge, rec, HOVER) as pilot:
-        assert wait(lambda: bridge.streamer.streaming, 2.0)
+        assert wait(lambda: bridge.streamer.streaming, 15.0)
         assert bridge.offboard().ok
         pilot.target_z = 1.0
-        assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 8.0)
+        assert wait(lambda: abs(true_height(fcu) - 1.0) < 0.15, 40.0)
         pilot.paused = True  # the controller stalls
-        assert wait(lambda: not bridge.streamer.streaming, 2.0)
-        time.sleep(2.0)  # well past GUID_TIMEOUT
+        assert wait(lambda: not bridge.streamer.streaming, 15.0)
+        fcu_sleep(fcu, 2.0)  # well past GUID_TIMEOUT, on the FCU's clock
         snap = fcu.snapshot()
     assert snap.mode == "GUIDED_NOGPS" and snap.armed  # ArduPilot keeps the mode ...
     assert abs(snap.velocity[2]) < 0.2 and snap.position[2] > 0.6  # ... holds the altitude ...
@@ -183,5 +182,5 @@ def test_guid_timeout_levels_and_holds_altitude(make_fcu, make_bridge, altitude_
 def test_px4_is_unchanged_by_the_detection(make_fcu, make_bridge, wait):
     fcu = make_fcu()
     bridge, _ = make_bridge(url(fcu.port), autopilot="px4")
-    assert wait(lambda: bridge.state.link_up and bridge.state.mode == "POSCTL", 3.0)
+    assert wait(lambda: bridge.state.link_up and bridge.state.mode == "POSCTL", 15.0)
     assert isinstance(bridge.personality, px4.Px4Personality) and not bridge.streamer.rates_all_or_none

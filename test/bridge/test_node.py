@@ -9,7 +9,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -93,20 +92,20 @@ def test_node_flies_the_sim_fcu_through_a_ros_graph(repo, make_fcu, lossy_relay,
         assert seen["level"] == DiagnosticStatus.OK
         assert set(seen["state"]) == {"armed", "mode", "offboard", "link", "landed", "battery_v", "battery_pct",
                                       "estimator_ok"}
-        assert wait(lambda: int(seen["poses"]) > 10, 5.0)
+        assert wait(lambda: int(seen["poses"]) > 10, 20.0)
         assert call("offboard").message.startswith("denied:")  # no setpoints yet
         node.create_timer(0.02, control)
         arm = call("arm")
         assert arm.success and arm.message == "accepted"
-        time.sleep(1.2)
-        offboard = call("offboard")
+        assert wait(lambda: fcu.counters.setpoints > 0, 20.0)  # the stream reaches the FCU (the bridge
+        offboard = call("offboard")  # ... then waits until it has run long enough for PX4's rule)
         assert offboard.success, offboard.message
         target["z"] = 1.0
-        assert wait(lambda: fcu.snapshot().position[2] > 0.8, 10.0), fcu.snapshot().position
+        assert wait(lambda: fcu.snapshot().position[2] > 0.8, 40.0), fcu.snapshot().position
         pose = seen["pose"]
         assert pose.header.frame_id == "map" and abs(pose.pose.position.z - fcu.snapshot().position[2]) < 0.15
         assert seen["state"]["mode"] == "OFFBOARD" and seen["state"]["offboard"] == "true"
-        assert fcu.counters.vision > 10  # /t265/pose reached the FCU as ODOMETRY
+        assert wait(lambda: fcu.counters.vision > 10, 20.0)  # /t265/pose reached the FCU as ODOMETRY
         relay.drop_ids = {mavlink.MAVLINK_MSG_ID_COMMAND_LONG}  # the FCU never hears the next command ...
         lost = call("land")
         assert not lost.success and lost.message == "timeout: no COMMAND_ACK after 3 tries"
@@ -115,7 +114,7 @@ def test_node_flies_the_sim_fcu_through_a_ros_graph(repo, make_fcu, lossy_relay,
         relay.drop_ids = set()
         land = call("land")
         assert land.success, land.message
-        assert wait(lambda: seen["state"]["armed"] == "false" and seen["state"]["landed"] == "true", 10.0)
+        assert wait(lambda: seen["state"]["armed"] == "false" and seen["state"]["landed"] == "true", 40.0)
     finally:
         relay.__exit__(None, None, None)
         executor.shutdown()

@@ -24,7 +24,7 @@ def key_file(tmp_path):
 def test_shared_key_accepted(make_fcu, make_bridge, wait, key_file):
     fcu = make_fcu(signing_key=KEY)
     bridge, _ = make_bridge(f"udpout:127.0.0.1:{fcu.port}", signing_key_file=key_file)
-    assert wait(lambda: bridge.state.link_up, 3.0)
+    assert wait(lambda: bridge.state.link_up, 15.0)
     assert bridge.arm().ok
     assert bridge.link.signing.rejected == 0 and fcu.signing.rejected == 0
     assert bridge.diagnostics()["signing_bad_signature"] == 0
@@ -33,7 +33,7 @@ def test_shared_key_accepted(make_fcu, make_bridge, wait, key_file):
 def test_unsigned_fcu_rejected_by_a_signing_bridge(make_fcu, make_bridge, wait, key_file):
     fcu = make_fcu()  # unsigned FCU: it accepts the bridge's signed messages and answers unsigned
     bridge, _ = make_bridge(f"udpout:127.0.0.1:{fcu.port}", signing_key_file=key_file)
-    assert wait(lambda: bridge.link.signing.unsigned_rejected > 5, 3.0)
+    assert wait(lambda: bridge.link.signing.unsigned_rejected > 5, 15.0)
     assert not bridge.state.link_up
     assert bridge.diagnostics()["signing_unsigned_rejected"] > 5
 
@@ -44,8 +44,8 @@ def test_wrong_key_rejected_both_ways(make_fcu, make_bridge, wait, key_file):
     probe.stop()
     fcu = make_fcu(signing_key=OTHER, remote_port=port)  # sends to the bridge before it hears from it
     bridge, _ = make_bridge(f"udpin:127.0.0.1:{port}", signing_key_file=key_file)
-    assert wait(lambda: bridge.link.signing.bad_signature > 5, 3.0)
-    assert wait(lambda: fcu.signing.bad_signature > 0, 3.0)
+    assert wait(lambda: bridge.link.signing.bad_signature > 5, 15.0)
+    assert wait(lambda: fcu.signing.bad_signature > 0, 15.0)
     time.sleep(0.5)
     assert not bridge.state.link_up
 
@@ -56,7 +56,7 @@ def test_signing_fcu_rejects_an_unsigned_bridge(make_fcu, make_bridge, wait):
     probe.stop()
     fcu = make_fcu(signing_key=KEY, remote_port=port)
     bridge, _ = make_bridge(f"udpin:127.0.0.1:{port}", command_retries=2, command_timeout=0.3)
-    assert wait(lambda: bridge.state.link_up, 3.0)  # an unsigned bridge does not check signatures
+    assert wait(lambda: bridge.state.link_up, 15.0)  # an unsigned bridge does not check signatures
     outcome = bridge.arm()
     assert not outcome.ok and outcome.words == "timeout: no COMMAND_ACK after 2 tries"
     assert fcu.signing.unsigned_rejected > 0 and not fcu.snapshot().armed
@@ -66,9 +66,9 @@ def test_replayed_messages_rejected(make_fcu, make_bridge, lossy_relay, wait, ke
     fcu = make_fcu(signing_key=KEY)
     with lossy_relay(fcu.port, loss=0.0, duplicate=True) as relay:  # every datagram arrives twice
         bridge, _ = make_bridge(f"udpout:127.0.0.1:{relay.port}", signing_key_file=key_file)
-        assert wait(lambda: bridge.state.link_up, 3.0)
+        assert wait(lambda: bridge.state.link_up, 15.0)
         assert bridge.arm().ok
-        assert wait(lambda: bridge.link.signing.bad_signature > 5 and fcu.signing.bad_signature > 0, 2.0)
+        assert wait(lambda: bridge.link.signing.bad_signature > 5 and fcu.signing.bad_signature > 0, 15.0)
 
 
 def test_key_file_forms(tmp_path):

@@ -9,6 +9,9 @@ receives). This process publishes ``/control/setpoint``:
    bridge process's CPU time per 1,000 setpoints sent (psutil; includes rclpy and telemetry);
 2. at 5 Hz for 3 s: the stream held at 100 Hz by the bridge's own timer (interval p50/p99).
 
+Also: the watchdog's link-loss detection time (``mavlink_link_loss``) and the vision poses
+forwarded from a 100 Hz camera through the 30 Hz limit (``mavlink_vision``).
+
 Targets (issue 5): 100 Hz with p99 interval < 12 ms on this 2-core machine, latency p99 < 5 ms.
 """
 
@@ -244,4 +247,23 @@ def _link_loss_delay(timeout: float) -> float | None:
         bridge.close()
 
 
-BENCHES = {"mavlink_setpoint_stream": bench_setpoint_stream, "mavlink_link_loss": bench_link_loss}
+def bench_vision_forwarding(seconds: float = 2.0, camera_hz: float = 100.0, limit_hz: float = 30.0
+                            ) -> list[BenchResult]:
+    """Vision poses from a ``camera_hz`` source through the bridge's rate limit (``vision_rate``),
+    on the wall clock: the rate that goes out (the rule itself is tested on an injected clock)."""
+    from tunnel_mavlink_bridge.vision import VisionForwarder
+
+    fwd = VisionForwarder(rate_hz=limit_hz)
+    t0 = time.monotonic()
+    k = 0
+    while (now := time.monotonic()) < t0 + seconds:
+        fwd.encode([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], k, now)
+        k += 1
+        time.sleep(max(0.0, t0 + k / camera_hz - time.monotonic()))
+    span = time.monotonic() - t0
+    return [BenchResult(GROUP, f"vision poses forwarded from a {camera_hz:g} Hz camera", fwd.forwarded / span, "Hz",
+                        f"{limit_hz:g} Hz", f"{k} poses in {span:.1f} s, {fwd.decimated} held back")]
+
+
+BENCHES = {"mavlink_setpoint_stream": bench_setpoint_stream, "mavlink_link_loss": bench_link_loss,
+           "mavlink_vision": bench_vision_forwarding}
