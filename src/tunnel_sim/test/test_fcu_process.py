@@ -40,7 +40,9 @@ def test_the_snapshot_mirrors_the_child_and_mavlink_answers():
         assert hb is not None and hb.autopilot == 12  # MAV_AUTOPILOT_PX4
         conn.close()
         t1 = fcu.snapshot().time
-        time.sleep(0.2)
+        deadline = time.monotonic() + 10.0  # liveness: it steps every 4 ms
+        while fcu.snapshot().time <= t1 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert fcu.snapshot().time > t1  # the child keeps stepping
     finally:
         fcu.stop()

@@ -34,7 +34,7 @@ def client(fcu):
     conn.close()
 
 
-def receive(conn, kind: str, timeout: float = 3.0, condition=None):
+def receive(conn, kind: str, timeout: float = 15.0, condition=None):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         msg = conn.recv_match(type=kind, blocking=True, timeout=0.1)
@@ -47,7 +47,7 @@ def command(conn, cmd: int, *params: float, seen: list | None = None):
     """Send a COMMAND_LONG and return its ACK; messages received meanwhile go to ``seen``."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(1, 1, cmd, 0, *p)
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 15.0  # liveness: the ACK comes in milliseconds
     while time.monotonic() < deadline:
         msg = conn.recv_match(blocking=True, timeout=0.1)
         if msg is None:
@@ -103,22 +103,36 @@ def test_commands_are_acked_with_reasons(fcu, client):
     assert fcu.snapshot().armed
 
 
-def test_attitude_setpoints_fly_the_model_in_offboard(fcu, client):
+def stream_until(client, done, thrust: float, timeout: float = 15.0) -> int:
+    """Level attitude targets at about 50 Hz until ``done()`` (the FCU's own state), at most
+    ``timeout`` s; returns how many were sent."""
     q_up = [1.0, 0.0, 0.0, 0.0]  # level, facing north
-    t_end = time.monotonic() + 1.3
-    while time.monotonic() < t_end:
-        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, 0.3)
+    sent, deadline = 0, time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < deadline, f"not done after {sent} setpoints"
+        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
+        sent += 1
         time.sleep(0.02)
+    return sent
+
+
+def test_attitude_setpoints_fly_the_model_in_offboard(fcu, client):
+    def proof_of_life() -> bool:  # PX4's offboard entry rule, as the FCU itself judges it now
+        return fcu.commander.offboard_signal(fcu.snapshot().time)
+
+    sent = stream_until(client, proof_of_life, 0.3)
     assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    sent += stream_until(client, proof_of_life, 0.3)  # (still running, unless arming took long)
     ack = command(client, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD, 0)
     assert ack.result == M.MAV_RESULT_ACCEPTED
-    t_end = time.monotonic() + 1.0
-    while time.monotonic() < t_end:
-        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, 0.7)  # above hover (0.5)
-        time.sleep(0.02)
+    sent += stream_until(client, lambda: fcu.snapshot().position[2] > 0.7 and fcu.snapshot().velocity[2] > 0.5,
+                         0.7)  # above hover (0.5): it climbs
     snap = fcu.snapshot()
-    assert snap.mode == "OFFBOARD" and not snap.landed and snap.position[2] > 0.7 and snap.velocity[2] > 0.5
-    assert fcu.counters.setpoints > 80  # about 50 Hz for 2.3 s
+    assert snap.mode == "OFFBOARD" and not snap.landed
+    deadline = time.monotonic() + 15.0
+    while fcu.counters.setpoints < sent and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert fcu.counters.setpoints == sent  # every one was taken
 
 
 def test_timesync_is_answered(fcu, client):

@@ -150,7 +150,7 @@ def test_knob_validation():
 
 # --- the ArduPilot personality over UDP ------------------------------------------------------------
 
-def receive(conn, kind: str, timeout: float = 3.0, condition=None):
+def receive(conn, kind: str, timeout: float = 15.0, condition=None):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         msg = conn.recv_match(type=kind, blocking=True, timeout=0.1)
@@ -161,7 +161,7 @@ def receive(conn, kind: str, timeout: float = 3.0, condition=None):
 
 def command(conn, cmd: int, *params: float, seen: list | None = None):
     conn.mav.command_long_send(1, 1, cmd, 0, *(list(params) + [0.0] * (7 - len(params))))
-    deadline = time.monotonic() + 3.0
+    deadline = time.monotonic() + 15.0  # liveness: the ACK comes in milliseconds
     while time.monotonic() < deadline:
         msg = conn.recv_match(blocking=True, timeout=0.1)
         if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
@@ -169,6 +169,14 @@ def command(conn, cmd: int, *params: float, seen: list | None = None):
         if msg is not None and seen is not None:
             seen.append(msg)
     raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+
+def until(condition, timeout: float = 15.0) -> bool:
+    """Liveness: poll ``condition`` until it holds, at most ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
 
 
 @pytest.fixture
@@ -205,11 +213,11 @@ def test_ardupilot_heartbeat_origin_arming_and_params(ap_client):
     partial = 0b00000011  # roll and pitch rates ignored, yaw rate not: ArduCopter drops it
     before = sim.counters.setpoints_dropped
     conn.mav.set_attitude_target_send(0, 1, 1, partial, [1.0, 0.0, 0.0, 0.0], 0, 0, 0.1, 0.6)
-    receive(conn, "HEARTBEAT")
-    assert sim.counters.setpoints_dropped == before + 1 and sim.commander.setpoint is None
+    assert until(lambda: sim.counters.setpoints_dropped == before + 1)  # handled, and dropped ...
+    assert sim.commander.setpoint is None  # ... not taken
     conn.mav.set_attitude_target_send(0, 1, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.6)
-    receive(conn, "HEARTBEAT")
-    assert sim.commander.setpoint is not None and sim.commander.setpoint.thrust == pytest.approx(0.6)
+    assert until(lambda: sim.commander.setpoint is not None)
+    assert sim.commander.setpoint.thrust == pytest.approx(0.6) and sim.counters.setpoints_dropped == before + 1
     conn.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ardupilot.LAND)
     receive(conn, "HEARTBEAT", condition=lambda m: m.custom_mode == ardupilot.LAND)
 
