@@ -5,6 +5,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from std_msgs.msg import Bool
 
@@ -36,6 +37,10 @@ def test_goal_and_velocity_from_axis_and_pose(tmp_path):
             probe.node.create_subscription(PoseStamped, "/navigation/goal", goals.append, COMMAND_QOS)
             probe.node.create_subscription(TwistStamped, "/navigation/velocity", vels.append, COMMAND_QOS)
             probe.node.create_subscription(Bool, "/navigation/terminated", terms.append, LATCHED_QOS)
+            statuses: list[dict[str, str]] = []
+            probe.node.create_subscription(DiagnosticStatus, "/navigation_node/status",
+                                           lambda m: statuses.append({kv.key: kv.value for kv in m.values}),
+                                           COMMAND_QOS)
             assert probe.spin_until(lambda: pose_pub.get_subscription_count() and axis_pub.get_subscription_count(),
                                     20), "navigation_node did not come up"
             # the vehicle yawed 90 deg (facing +y) at t=100 s, then turned away: the estimate of t=100
@@ -57,11 +62,10 @@ def test_goal_and_velocity_from_axis_and_pose(tmp_path):
             assert np.allclose(quat_to_matrix([q.x, q.y, q.z, q.w])[:, 0], [0, 1, 0], atol=1e-6)
             v = vels[-1].twist.linear
             assert math.hypot(v.x, v.y, v.z) == pytest.approx(0.4) and v.y > 0.3
-            # an estimate from a time with no pose is dropped, not misplaced
-            n = len(goals)
+            # an estimate from a time with no pose is dropped (the node counts it), not misplaced
             axis_pub.publish(pose_msg(50.0, [1.25, 0.0, 0.0], [0, 0, 0, 1], "base_link"))
-            probe.spin_for(0.5)
-            assert len(goals) == n
+            assert probe.spin_until(lambda: statuses and int(statuses[-1].get("dropped_no_pose", 0)) >= 1, 20)
+            assert [g.header.stamp.sec for g in goals if g.header.stamp.sec != 100] == []
             term_pub.publish(Bool(data=True))
             assert probe.spin_until(lambda: terms and terms[-1].data, 10)
     finally:
