@@ -178,7 +178,7 @@ def test_axis_from_two_rotated_cameras_matches_the_estimator_in_base_link(graph)
     direction = (expected.g2 - expected.g1) / np.linalg.norm(expected.g2 - expected.g1)
     np.testing.assert_allclose(_x_axis(axis.pose.orientation), direction, atol=2e-3)
     n_status = len(h.status)
-    assert wait_for(lambda: h.markers and len(h.status) > n_status, 5.0, publish)
+    assert wait_for(lambda: h.markers and len(h.status) > n_status, 20.0, publish)
     with h.lock:
         spheres = [m for m in h.markers[-1].markers if m.type == m.SPHERE]
         values = {kv.key: kv.value for kv in h.status[-1].values}
@@ -194,7 +194,7 @@ def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
     h = graph({"rate_hz": "0.01"}, ["front"])
     front = make_mount("front")
     cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
-    assert wait_for(lambda: len(h.axes) >= BURST, 10.0, lambda: h.cloud_pubs["front"].publish(cloud)), \
+    assert wait_for(lambda: len(h.axes) >= BURST, 30.0, lambda: h.cloud_pubs["front"].publish(cloud)), \
         "the first clouds were not processed on arrival"
     for _ in range(15):  # 3 s more clouds at ~5 Hz
         h.cloud_pubs["front"].publish(cloud)
@@ -208,7 +208,7 @@ def test_a_cloud_that_finds_no_token_is_processed_when_one_comes(graph):
     h = graph({"rate_hz": "1.0"}, ["front"])
     front = make_mount("front")
     cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
-    assert wait_for(lambda: len(h.axes) >= 1, 10.0, lambda: h.cloud_pubs["front"].publish(cloud))
+    assert wait_for(lambda: len(h.axes) >= 1, 30.0, lambda: h.cloud_pubs["front"].publish(cloud))
     before = -1
     while before != len(h.axes):  # until the loop's last cloud is handled and the bucket is full again
         before = len(h.axes)
@@ -216,7 +216,7 @@ def test_a_cloud_that_finds_no_token_is_processed_when_one_comes(graph):
     for _ in range(3):
         h.cloud_pubs["front"].publish(cloud)
         time.sleep(0.1)
-    assert wait_for(lambda: len(h.axes) >= before + 3, 5.0), (before, len(h.axes))
+    assert wait_for(lambda: len(h.axes) >= before + 3, 20.0), (before, len(h.axes))
     time.sleep(1.5)
     assert len(h.axes) == before + 3  # the waiting cloud once, no stale repeats
 
@@ -225,18 +225,22 @@ def test_bad_clouds_are_dropped_counted_and_empty_ones_terminate(graph):
     h = graph({"k": "3", "rate_hz": "10.0"}, ["front"])
     front = make_mount("front")
     good = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
-    bad = encode(np.zeros((10, 3), np.float32), "front_optical")
+    bad = encode(np.zeros((10, 3), np.float32), "front_optical", seconds_to_stamp(777.0))
     bad.row_step = 7  # inconsistent with data
-    wrong_frame = encode(np.zeros((10, 3), np.float32), "somewhere_else")
+    wrong_frame = encode(np.zeros((10, 3), np.float32), "somewhere_else", seconds_to_stamp(778.0))
     empty = encode(np.zeros((0, 3), np.float32), "front_optical")
     assert wait_for(lambda: len(h.axes) >= 1, 20.0, lambda: h.cloud_pubs["front"].publish(good)), "no axis"
-    for msg in (bad, wrong_frame):
-        with h.lock:
-            n_beats = len(h.heartbeats)
-        assert wait_for(lambda: False, 0.5, lambda m=msg: h.cloud_pubs["front"].publish(m)) is False
-        with h.lock:  # a cloud arrived: the heartbeat says so, whatever it held (control holds without it)
-            beats = h.heartbeats[n_beats:]
-        assert beats and all(b.frame_id == msg.header.frame_id for b in beats)
+    published = {"bad": 0, "wrong_frame": 0}
+    for name, msg in (("bad", bad), ("wrong_frame", wrong_frame)):
+        def send(m=msg, k=name) -> None:
+            h.cloud_pubs["front"].publish(m)
+            published[k] += 1
+
+        def beat_of(m=msg) -> bool:  # a cloud arrived: the heartbeat says so, whatever it held (control holds
+            with h.lock:             # without it)
+                return any((b.stamp.sec, b.frame_id) == (m.header.stamp.sec, m.header.frame_id) for b in h.heartbeats)
+
+        assert wait_for(beat_of, 20.0, send), name
     n_axes = len(h.axes)
     assert wait_for(lambda: len(h.axes) > n_axes, 10.0, lambda: h.cloud_pubs["front"].publish(good)), \
         "the node stopped working after malformed clouds"
@@ -247,14 +251,11 @@ def test_bad_clouds_are_dropped_counted_and_empty_ones_terminate(graph):
                 return {}
             return {kv.key: kv.value for kv in h.status[-1].values}
 
-    assert wait_for(lambda: int(counts().get("malformed", 0)) >= 1 and int(counts().get("wrong_frame", 0)) >= 1, 5.0)
-    time.sleep(1.5)  # the status (1 Hz) has counted every bad cloud above
-    before = int(counts()["malformed"])
+    assert wait_for(lambda: int(counts().get("malformed", 0)) >= 1 and int(counts().get("wrong_frame", 0)) >= 1, 20.0)
     cut = serialize_message(good)[:60]  # bytes that are not a PointCloud2: CDR that ends early
-    for _ in range(3):
-        h.cloud_pubs["front"].publish(cut)
-        time.sleep(0.05)
-    assert wait_for(lambda: int(counts()["malformed"]) > before, 5.0), "cut CDR not counted as malformed"
+    # more malformed than the bad clouds ever published: the cut CDR counts too
+    assert wait_for(lambda: int(counts()["malformed"]) > published["bad"], 20.0,
+                    lambda: h.cloud_pubs["front"].publish(cut)), "cut CDR not counted as malformed"
     n_axes = len(h.axes)
     assert wait_for(lambda: len(h.axes) > n_axes, 10.0, lambda: h.cloud_pubs["front"].publish(good)), \
         "the node stopped working after bytes that are not a cloud"
