@@ -46,12 +46,37 @@ def test_the_graph_flies_the_lab_tunnel_to_its_end(tmp_path, repo):
         for topic in ("/camera/front/points", "/perception/axis", "/navigation/goal", "/control/setpoint",
                       "/vehicle/pose", "/control/mission_state"):
             assert counts.get(topic, 0) > 0, (topic, counts)
-        assert counts["/control/setpoint"] > 50 * 10  # ~100 Hz over > 10 s of flight
+        # the stream runs through the flight (its rate is the control_loop bench's): setpoints recorded in
+        # autonomous flight and while landing, by the recorder's clock
+        phase_at = mission_phases(bag)
+        sp = setpoint_times(bag)
+        assert any(phase_at["AUTONOMOUS"] < t < phase_at["TERMINATING"] for t in sp), phase_at
+        assert any(phase_at["LANDING"] < t < phase_at["LANDED"] for t in sp), phase_at
         assert (bag / "tunnelnav_params.yaml").is_file()
     finally:
         import shutil
 
         shutil.rmtree(bag, ignore_errors=True)
+
+
+def mission_phases(bag) -> dict[str, int]:
+    """Bag time (ns) at which each mission state was first recorded."""
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, int] = {}
+    with AnyReader([bag]) as reader:
+        cons = [c for c in reader.connections if c.topic == "/control/mission_state"]
+        for con, t, raw in reader.messages(connections=cons):
+            out.setdefault(reader.deserialize(raw, con.msgtype).data, t)
+    return out
+
+
+def setpoint_times(bag) -> list[int]:
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        cons = [c for c in reader.connections if c.topic == "/control/setpoint"]
+        return [t for _, t, _ in reader.messages(connections=cons)]
 
 
 def test_killing_perception_in_flight_holds_then_lands(tmp_path):
@@ -105,6 +130,7 @@ def test_a_malformed_cloud_stream_does_not_stop_the_flight(tmp_path):
     sent = 0
     with RosProbe("garbage") as probe:
         pub = probe.node.create_publisher(PointCloud2, "/camera/front/points", SENSOR_QOS)
+        during_flight = 0  # sent once the mission flies autonomously
         while demo.proc.poll() is None and not any("mission TERMINATING" in ln for _, ln in demo.lines):
             msg = PointCloud2()
             msg.header.frame_id = "front_optical"
@@ -116,10 +142,11 @@ def test_a_malformed_cloud_stream_does_not_stop_the_flight(tmp_path):
             msg.data = rng.integers(0, 255, size=int(rng.integers(0, 2000)), dtype=np.uint8).tobytes()
             pub.publish(msg)
             sent += 1
+            during_flight += any("mission AUTONOMOUS" in ln for _, ln in demo.lines)
             probe.spin_for(0.1)
     code = demo.finish()
     assert code == 0, demo.output()
-    assert sent > 50
+    assert during_flight > 0  # garbage throughout the autonomous flight
     status = json.loads((tmp_path / "malformed" / "orchestrator.json").read_text())["node_statuses"]
     assert int(status["perception_node"]["malformed"]) > 0
     assert "TERMINATING" in demo.phases()
