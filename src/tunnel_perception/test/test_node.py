@@ -203,20 +203,28 @@ def test_a_cloud_is_processed_on_arrival_and_rate_hz_caps_the_estimates(graph):
 
 
 def test_a_cloud_that_finds_no_token_is_processed_when_one_comes(graph):
-    """rate_hz = 1: three clouds 0.1 s apart after a quiet spell: two are processed on arrival
-    (the burst), the third when the next token comes (~0.8 s later), and nothing after that."""
+    """rate_hz = 1: three clouds in quick succession after a quiet spell: two are processed on
+    arrival (the burst), the third when the next token comes (~1 s later: its timing is the core's,
+    test_core), and nothing after that. Each cloud is sent once the node has the previous one (its
+    heartbeat says so), so none is lost in the subscription's queue however slow the node is."""
     h = graph({"rate_hz": "1.0"}, ["front"])
     front = make_mount("front")
-    cloud = encode((pipe_points() - front.t_base_optical) @ front.R_base_optical, "front_optical")
+    points = (pipe_points() - front.t_base_optical) @ front.R_base_optical
+    cloud = encode(points, "front_optical")
     assert wait_for(lambda: len(h.axes) >= 1, 30.0, lambda: h.cloud_pubs["front"].publish(cloud))
     before = -1
     while before != len(h.axes):  # until the loop's last cloud is handled and the bucket is full again
         before = len(h.axes)
         time.sleep(2.5)
-    for _ in range(3):
-        h.cloud_pubs["front"].publish(cloud)
-        time.sleep(0.1)
-    assert wait_for(lambda: len(h.axes) >= before + 3, 20.0), (before, len(h.axes))
+
+    def arrived(sec: int) -> bool:
+        with h.lock:
+            return any(b.stamp.sec == sec for b in h.heartbeats)
+
+    for sec in (2001, 2002, 2003):
+        h.cloud_pubs["front"].publish(encode(points, "front_optical", seconds_to_stamp(float(sec))))
+        assert wait_for(lambda s=sec: arrived(s), 20.0), sec  # best effort: the first try normally arrives
+    assert wait_for(lambda: {a.header.stamp.sec for a in h.axes} >= {2001, 2002, 2003}, 30.0), (before, len(h.axes))
     time.sleep(1.5)
     assert len(h.axes) == before + 3  # the waiting cloud once, no stale repeats
 
