@@ -114,7 +114,7 @@ def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
     bridge_log = (run / "logs" / "mavlink_bridge_node.log").read_text()
     quiet = re.findall(r"link LOST: no message from the FCU for ([0-9.]+) s", bridge_log)
     assert len(quiet) == 1, bridge_log[-3000:]
-    assert float(quiet[0]) > 1.0  # link_timeout: never declared early
+    assert float(quiet[0]) >= 1.0  # link_timeout: never declared early (printed to 10 ms: just over 1 s reads 1.00)
     assert "FAILSAFE_LAND" in demo.phases(), out  # the pose stops first or the link: either hands over
 
 
