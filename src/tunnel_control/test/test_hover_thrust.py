@@ -136,18 +136,26 @@ def test_no_update_when_not_airborne():
     assert est.estimate < 0.4
 
 
-def test_no_update_on_the_ground_in_control_core():
-    """Armed on the floor with the motors running below lift-off (TAKEOFF's first instants, FCU
-    says landed): ControlCore does not let the estimate learn."""
+def test_no_update_on_the_ground_in_control_core_only_the_take_off_spool_up():
+    """Armed on the floor with the motors running below lift-off (TAKEOFF, FCU says landed):
+    ControlCore does not let the filter learn; a take-off still on the ground after
+    takeoff_spool_delay raises the estimate at takeoff_spool_rate (a heavier airframe must lift)."""
     core = ControlCore({})
-    for k in range(300):
+    began = None
+    for k in range(500):
         t = k * 0.01
         core.on_pose(t, [0, 0, 0.08], LEVEL)
         core.on_twist(t, [0, 0, 0], stamp=t)
         core.on_cloud(t)
         core.on_vehicle_state(True, True, True, True)
-        core.step(t)
-    assert core.hover.updates == 0 and core.hover.estimate == 0.5
+        out = core.step(t)
+        if began is None and out.mission.state.value == "TAKEOFF":
+            began = t
+        if began is not None and t < began + core.p["takeoff_spool_delay"]:
+            assert core.hover.estimate == 0.5  # within the delay: as configured
+    assert core.hover.updates == 0 and began is not None
+    spooled = (4.99 - began - core.p["takeoff_spool_delay"]) * core.p["takeoff_spool_rate"]
+    assert core.hover.estimate == pytest.approx(0.5 + spooled, abs=0.002)
 
 
 def test_thrust_floor_and_tilt_stop_updates():

@@ -81,6 +81,7 @@ class ControlCore:
         self.p = CONTROL_PARAMS.validate(params or {}, allow_unknown=True)
         self.controller = SlidingModeController(self.p)
         self.hover = HoverThrustEstimator(self.p)  # the controller's hover thrust, learned in flight
+        self._takeoff_began: float | None = None
         self._ground_z: float | None = None  # height of the pose where the vehicle was last on the ground
         self.reference = ReferenceGenerator(self.p)
         self.mission = Mission(self.p)
@@ -252,6 +253,7 @@ class ControlCore:
         mstep = self.mission.update(inputs)
         if mstep.track != self._track or mstep.changed:
             self._enter(t, mstep.track)
+        self._spool_up(t, dt)
         self.controller.hover_thrust = self.hover.estimate
         setpoint, ref = self._setpoint(t, dt)
         flown = setpoint is not None and self._track != Track.IDLE and self.armed and self.offboard
@@ -261,6 +263,18 @@ class ControlCore:
         elif self._streaming_since is None:
             self._streaming_since = t
         return ControlOutput(setpoint, mstep, ref)
+
+    def _spool_up(self, t: float, dt: float) -> None:
+        """A take-off still on the ground ``takeoff_spool_delay`` after it began: the airframe is heavier
+        than the hover-thrust estimate, which only learns in the air: raise it until the vehicle lifts."""
+        if self._track != Track.TAKEOFF or not (self.armed and self.offboard) or self._takeoff_began is None:
+            return
+        if self._hover_airborne() or t - self._takeoff_began < self.p["takeoff_spool_delay"]:
+            return
+        z = None if self.fb.position is None else float(self.fb.position[2])
+        if z is not None and self._ground_z is not None and z > self._ground_z + 0.05:
+            return  # moving up: the thrust is enough
+        self.hover.spool_up(self.p["takeoff_spool_rate"] * dt)
 
     def _hover_airborne(self) -> bool:
         """The hover-thrust estimate may learn: flying our setpoints clear of the ground (armed, offboard,
@@ -293,6 +307,7 @@ class ControlCore:
             return
         yaw = yaw_from_quat(att)
         if track == Track.TAKEOFF:
+            self._takeoff_began = t
             if self._takeoff_target is None or (self.fcu_landed and prev == Track.IDLE):
                 self._takeoff_target = pos + np.array([0.0, 0.0, self.p["takeoff_altitude"]])
                 self.reference.takeoff(t, pos, yaw, self.p["takeoff_altitude"])

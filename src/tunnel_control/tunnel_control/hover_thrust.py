@@ -56,6 +56,10 @@ HOVER_THRUST_PARAMS = ParamSet(
               "(PX4's mc_hover_thrust_estimator); false = use hover_thrust as it is"),
         Param("hover_thrust_min", 0.1, "lower bound of the hover-thrust estimate", greater_than=0.0, less_than=1.0),
         Param("hover_thrust_max", 0.9, "upper bound of the hover-thrust estimate", greater_than=0.0, less_than=1.0),
+        Param("takeoff_spool_delay", 1.5, "a take-off still on the ground this long after it began raises the "
+              "hover-thrust estimate ...", "s", at_least=0.0),
+        Param("takeoff_spool_rate", 0.05, "... by this much per second until the vehicle leaves the ground (PX4's "
+              "integrator spooling up on the ground; 0 = off)", "1/s", at_least=0.0),
         Param("hover_thrust_margin", 0.05, "the estimate also stays this far inside (min_thrust, max_thrust): "
               "authority left to climb and to descend", at_least=0.0, less_than=0.5),
         Param("hover_thrust_std_init", 0.1, "1-sigma uncertainty of hover_thrust at the start (PX4 HTE_HT_ERR_INIT)",
@@ -253,6 +257,14 @@ class HoverThrustEstimator:
         return ev
 
     # --- inputs ------------------------------------------------------------------------------
+
+    def spool_up(self, amount: float) -> None:
+        """Raise the estimate by ``amount`` (within its bounds): a take-off that has not left the
+        ground after its ramp says the airframe is heavier than the estimate (the filter learns only
+        in the air, so without this a vehicle much heavier than ``hover_thrust`` might never lift)."""
+        if self.enabled and amount > 0:
+            f = self.filter
+            f.hover = min(f.hover + float(amount), f.hi)
 
     def record_thrust(self, t: float, thrust_normalised: float | None, attitude_xyzw: Any = None) -> None:
         """The normalised thrust commanded at t (after the caps), held until the next call; None when
