@@ -63,6 +63,7 @@ def fly(p: RoutePolicy, world: np.ndarray, xs) -> list[tuple[float, str, np.ndar
         c = np.array([x, 0.0, 0.0])
         F = p.begin(EYE, c, x, 1.0)
         sec, g = sections(world, c, np.array([1.0, 0.0, 0.0]) if F is None else F)
+        p.observe(sec)  # the probe: here the same near sections
         chosen = p.select(sec, g, 5)
         valid = chosen[np.isfinite(chosen[:, 0])]
         if len(valid) >= 2:

@@ -58,6 +58,7 @@ from tunnel_perception.local_map import LOCAL_MAP_PARAMS, LocalMap, pose_jump
 from tunnel_perception.pipeline import PERCEPTION_PARAMS, AxisEstimator, AxisResult, heading_from
 from tunnel_perception.rig import CameraMount
 from tunnel_perception.robust import neighbourhood_reach, step2_section_distances
+from tunnel_perception.sections import extract_sections
 from tunnel_perception.sizing import SIZING_PARAMS, SectionSizer
 
 #: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
@@ -162,7 +163,7 @@ class PerceptionCore:
         if not mounts:
             raise InputError("perception needs at least one camera")
         self.mounts = tuple(mounts)
-        self.estimator = AxisEstimator({k: self.p[k] for k in PERCEPTION_PARAMS.names})
+        self.estimator = AxisEstimator({k: self.p[k] for k in (*PERCEPTION_PARAMS.names, "section_sizing")})
         p = self.p
         self.sizer = SectionSizer(p, step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"]),
                                   p["max_range"])
@@ -332,6 +333,9 @@ class PerceptionCore:
             W = self.map.cloud(R, t, self.sizer.query_range, heading=F, band=(-reach, self.sizer.query_range))
             geometry = self.sizer.geometry(W, F, self.p["epsilon"], self.p["min_section_points"],
                                            limit=self.p["map_radius"] - reach)
+            if select is not None:  # junctions are looked for at the configured near distances
+                self.route.observe(extract_sections(W, np.zeros(3), F, self.sizer.base, self.p["epsilon"],
+                                                    geometry.max_range))
             result = self.estimator.estimate_cloud(W, velocity, heading=heading, geometry=geometry, select=select)
         else:
             result = self.estimator.estimate_views([v for v, _, _ in views], velocity, heading=heading,

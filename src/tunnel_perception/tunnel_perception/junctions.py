@@ -10,8 +10,8 @@ share the primitives here:
   ``junction_memory`` metres;
 - a cycle in which more than ``junction_fraction`` of a section's points lie farther than the
   gate from the reference line is a junction (:func:`is_junction`; the real stack measures from
-  each section's own tunnel line, recentred on its points near the reference line, so that a
-  bend is no junction: :func:`is_recentred_junction`);
+  each section's own tunnel line, recentred on its points near the reference line, and on the
+  nearest section, so that a bend is no junction: :func:`is_recentred_junction`);
 - straight on (M3): the sections are restricted to the corridor within the gate of the reference
   line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
   than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
@@ -55,9 +55,9 @@ JUNCTION_PARAMS = ParamSet(
               "false: the paper's algorithm, which may follow a branch"),
         Param("route", [], "what to do at the next junctions, in order: straight, left or right (empty: straight on at "
               "every junction); /perception/route replaces it in flight", strings=True),
-        Param("junction_gate", 1.8, "section points farther than this many tunnel radii from the axis line mark a "
+        Param("junction_gate", 2.2, "section points farther than this many tunnel radii from the axis line mark a "
               "junction", greater_than=1.0),
-        Param("junction_fraction", 0.05, "share of a section's points beyond the gate that makes a junction",
+        Param("junction_fraction", 0.1, "share of a section's points beyond the gate that makes a junction",
               greater_than=0.0, less_than=1.0),
         Param("junction_memory", 3.0, "the reference direction is the axis direction averaged over this distance "
               "travelled", "m", greater_than=0.0),
@@ -92,26 +92,32 @@ def is_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: f
 
 
 def wide_points(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> np.ndarray:
-    """Which section points lie farther than ``gate`` from their section's tunnel line: the line
-    along ``direction`` through the centroid of that section's points within the gate of the
-    reference line (point, direction). Recentred so, a bend (the ring shifted, and cut obliquely)
-    shows no wide points where a branch (points far beyond the ring) does."""
+    """Which section points lie farther than ``gate`` from their section's centre, in the section's
+    plane: the centre of that section's points within the gate of the reference line (point,
+    direction; all its points when none is). Measured so, a bend (the ring shifted, cut obliquely,
+    the reference direction lagging) shows no wide points where a branch (points far beyond the
+    ring) does."""
     wide = np.zeros(len(sec.points), dtype=bool)
     near = off_line_sq(sec.points, point, direction) <= gate * gate
+    normal = sec.origins[-1] - sec.origins[0] if sec.counts.size > 1 else direction
+    normal = unit(normal) if np.linalg.norm(normal) > 1e-9 else direction
     for i in range(sec.counts.size):
         sel = sec.labels == i
         inside = sel & near
-        centre = sec.points[inside].mean(axis=0) if np.any(inside) else point
-        wide[sel] = off_line_sq(sec.points[sel], centre, direction) > gate * gate
+        centre = sec.points[inside if np.any(inside) else sel].mean(axis=0) if np.any(sel) else point
+        wide[sel] = off_line_sq(sec.points[sel], centre, normal) > gate * gate
     return wide
 
 
 def is_recentred_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
-                          fraction: float) -> bool:
-    """:func:`is_junction` against each section's own tunnel line (:func:`wide_points`)."""
+                          fraction: float, nearest_only: bool = True) -> bool:
+    """:func:`is_junction` against each section's own tunnel line (:func:`wide_points`), on the
+    nearest section only by default: a far plane cuts a bend so obliquely that its ring stretches
+    past the gate, the nearest one meets a branch all the same (a little later)."""
     wide = wide_points(sec, point, direction, gate)
     n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
-    return bool(np.any(n_wide > fraction * sec.counts))
+    over = n_wide > fraction * sec.counts
+    return bool(over[0] if nearest_only else np.any(over))
 
 
 def gated_centroids(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
@@ -231,9 +237,10 @@ class RoutePolicy:
     """Junction detection, M3 straight on, turns into branches, open spaces (module docstring).
 
     Each cycle: :meth:`begin` with the cycle's pose (map <- base_link) and the travel so far
-    (the heading it returns overrides F during a turn); :meth:`select` on the cycle's sections and
-    centroids (base_link) returns the ones to estimate from; :meth:`accept` with the cycle's G1, G2
-    (base_link) keeps the reference line. ``ended`` tells that an open space ends the mission."""
+    (the heading it returns overrides F during a turn); :meth:`observe` on probe sections at the
+    configured near distances detects and tracks junctions; :meth:`select` on the estimate's
+    sections and centroids (base_link) returns the ones to estimate from; :meth:`accept` with the
+    cycle's G1, G2 (base_link) keeps the reference line. ``ended``: an open space ends the mission."""
 
     def __init__(self, params: Mapping[str, Any]):
         self.p = JUNCTION_PARAMS.validate(dict(params), allow_unknown=True)
@@ -246,6 +253,7 @@ class RoutePolicy:
         self._pose: tuple[np.ndarray, np.ndarray] = (np.eye(3), np.zeros(3))
         self._s = 0.0
         self._ref_s = 0.0  # travel at the reference line's last update
+        self._wide_ahead = False  # this cycle's farther sections show a branch
         self._radius = 1.0
 
     @staticmethod
@@ -287,22 +295,37 @@ class RoutePolicy:
             return None
         return R.T @ self.turn[1]
 
-    def select(self, sec: Sections, g: np.ndarray, min_points: int) -> np.ndarray:
-        """The centroids to estimate from (N, 3; NaN: none) given this cycle's sections and their
-        centroids g, both in base_link."""
-        if not self.p["junctions"] or self.reference is None or self.ended:
-            return g
+    def _lines(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The reference line in base_link (the branch's during a turn) and the gate."""
         R, t = self._pose
-        p, rho = self.p, self._radius
-        gate = p["junction_gate"] * rho
         point, direction = self._reference_body()
         if self.turn is not None:
             start, b = self.turn
             point, direction = _to_body(R, t, start), R.T @ b
-        wide = is_recentred_junction(sec, point, direction, gate, p["junction_fraction"])
-        self._track(wide, sec, point, direction, gate)
+        return point, direction, self.p["junction_gate"] * self._radius
+
+    def observe(self, probe: Sections) -> None:
+        """Junction detection and tracking on this cycle's *probe* sections (base_link): the
+        configured near distances, whatever the estimate's sections are (far ones cut a bend so
+        obliquely that its ring stretches past any gate; near ones meet a branch all the same)."""
+        if not self.p["junctions"] or self.reference is None or self.ended:
+            return
+        point, direction, gate = self._lines()
+        p = self.p
+        wide = is_recentred_junction(probe, point, direction, gate, p["junction_fraction"])
+        # a branch already in the farther probe sections: the reference line must not follow their pull
+        self._wide_ahead = is_recentred_junction(probe, point, direction, gate, p["junction_fraction"],
+                                                 nearest_only=False)
+        self._track(wide, probe, point, direction, gate)
+
+    def select(self, sec: Sections, g: np.ndarray, min_points: int) -> np.ndarray:
+        """The centroids to estimate from (N, 3; NaN: none) given this cycle's sections and their
+        centroids g, both in base_link: in a junction (straight on) the corridor's (mode M3)."""
+        if not self.p["junctions"] or self.reference is None or self.ended:
+            return g
         if self.junction is None or self.turn is not None:
             return g
+        point, direction, gate = self._lines()
         return self._corridor(sec, point, direction, gate, min_points)
 
     def accept(self, g1: np.ndarray | None, g2: np.ndarray | None) -> None:
@@ -318,7 +341,7 @@ class RoutePolicy:
                 self.turn = None  # flying along the branch: it is the tunnel now
                 self.reference = (g1m, dm)
             return
-        if self.junction is not None:
+        if self.junction is not None or self._wide_ahead:
             return
         if self.reference is None:
             self.reference = (g1m, dm)
@@ -373,6 +396,9 @@ class RoutePolicy:
         R, t = self._pose
         j = self.junction
         wide = wide_points(sec, point, direction, gate)
+        if not np.any(wide):
+            return
+        wide &= sec.labels == 0  # the nearest section sweeps across the branch's mouth
         if not np.any(wide):
             return
         pts, labels = sec.points[wide], sec.labels[wide]

@@ -185,7 +185,8 @@ class AxisEstimator:
     """Stateful G1/G2 estimator (the counter i of step 9 persists across calls)."""
 
     def __init__(self, params: Mapping[str, Any] | None = None):
-        self.p = PERCEPTION_PARAMS.validate(params or {})
+        # other names are the callers' (PerceptionCore's sizing: section_sizing decides the range check)
+        self.p = PERCEPTION_PARAMS.validate(params or {}, allow_unknown=True)
         self.counter = 0
         self.c = np.zeros(3)  # the vehicle (base_link origin)
         self._voxels = 0  # voxels of the last robust W_s: the next one is about as large
