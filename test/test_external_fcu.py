@@ -22,6 +22,7 @@ import pytest
 
 from tunnel_bringup.processes import free_udp_port
 from tunnelnav_testing import (
+    SHARED_AUTOPILOT,
     Demo,
     bag_statuses,
     bag_topics,
@@ -47,7 +48,7 @@ class ExternalFcu:
         cmd = [node_executable("tunnel_sim", "sim_fcu"), "--port", str(self.port), "--remote-port",
                str(self.bridge_port), "--autopilot", autopilot, "--hover-thrust", str(hover_thrust),
                "--start", *map(str, start), "--start-yaw", str(start_yaw)]
-        for p in params:
+        for p in (*SHARED_AUTOPILOT, *params):
             cmd += ["--param", p]
         self.log = log
         self._out = open(log, "w")  # noqa: SIM115 - closed in stop()

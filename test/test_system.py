@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from tunnelnav_testing import Demo, bag_topics
+from tunnelnav_testing import SHARED_LINK_TIMEOUT, Demo, bag_topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.xdist_group("graph")]
 
@@ -114,7 +114,7 @@ def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
     bridge_log = (run / "logs" / "mavlink_bridge_node.log").read_text()
     quiet = re.findall(r"link LOST: no message from the FCU for ([0-9.]+) s", bridge_log)
     assert len(quiet) == 1, bridge_log[-3000:]
-    assert float(quiet[0]) >= 1.0  # link_timeout: never declared early (printed to 10 ms: just over 1 s reads 1.00)
+    assert float(quiet[0]) >= SHARED_LINK_TIMEOUT  # never declared early (printed to 10 ms: just over reads equal)
     assert "FAILSAFE_LAND" in demo.phases(), out  # the pose stops first or the link: either hands over
 
 

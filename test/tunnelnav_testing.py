@@ -149,11 +149,20 @@ class RosProbe:
 
 # --- whole-graph flights (tunnelnav demo in a subprocess) ------------------------------------
 
-#: Freshness limits for flights on a shared CI machine: a node of the graph may be descheduled for
-#: a few hundred milliseconds there (never on the vehicle's own computer), which the flight
-#: tests must not read as a lost pose or setpoint stream. The vehicle's defaults (0.3 s, 0.25 s)
-#: stay in config/; the failsafe tests set their own causes (a killed node, a frozen FCU).
-SHARED_MACHINE = ("control_node.pose_timeout=0.8", "mavlink_bridge_node.setpoint_timeout=0.6")
+#: Freshness limits for flights on a shared CI machine: a process of the graph may be descheduled
+#: there for up to about a second (measured on the 2-core runners with one core kept busy: the
+#: autopilot's own clock showed 0.9 s between two poses it sent; never on the vehicle's own
+#: computer), which the flight tests must not read as a lost pose or setpoint stream. The vehicle's
+#: defaults (0.3 s, 0.25 s) stay in config/; the failsafe tests set their own causes (a killed
+#: node, a frozen FCU) and assert the cause, not the time.
+SHARED_LINK_TIMEOUT = 2.5
+SHARED_OFFBOARD_LOSS = 2.5
+SHARED_MACHINE = ("control_node.pose_timeout=1.5", "mavlink_bridge_node.setpoint_timeout=0.6",
+                  f"mavlink_bridge_node.link_timeout={SHARED_LINK_TIMEOUT}",
+                  f"sim_node.fcu.offboard_loss_timeout={SHARED_OFFBOARD_LOSS}")
+#: The same for an autopilot run on its own (``sim_fcu --param``): its offboard-loss time (PX4's
+#: COM_OF_LOSS_T, 1 s by default) outlasts a descheduled second of the stack.
+SHARED_AUTOPILOT = (f"offboard_loss_timeout={SHARED_OFFBOARD_LOSS}",)
 
 #: Scheduling priority of a whole-graph flight and of the autopilot it flies (a nice value, inherited
 #: by every node): on the vehicle the flight stack does not share its computer with batch work; here

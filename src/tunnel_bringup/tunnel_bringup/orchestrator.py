@@ -213,7 +213,8 @@ class Orchestrator:
         for name in [n for n in START_ORDER if n in nodes]:
             pkg, exe = NODE_TABLE[name]
             cmd = [*node_command(pkg, exe), "--ros-args", "--params-file", str(params_file)]
-            self.children[name] = Child(name, cmd, self.run_dir / "logs" / f"{name}.log")
+            nice = self.profile.settings["recorder_nice"] if name == "bag_recorder" else 0
+            self.children[name] = Child(name, cmd, self.run_dir / "logs" / f"{name}.log", nice=nice)
         return params_file
 
     # --- run ------------------------------------------------------------------------------

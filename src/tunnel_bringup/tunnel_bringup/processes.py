@@ -29,6 +29,16 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def _child_setup(nice: int) -> Callable[[], None]:
+    """``preexec_fn``: die with the parent, then run ``nice`` steps nicer than the orchestrator."""
+    def setup() -> None:
+        _die_with_parent()
+        if nice:
+            with contextlib.suppress(OSError):
+                os.nice(nice)
+    return setup
+
+
 def node_command(package: str, executable: str) -> list[str]:
     """``ros2 run PKG EXE`` where ros2cli exists, else the executable the ament index names
     (``<prefix>/lib/<pkg>/<exe>``) -- the same lookup."""
@@ -56,13 +66,15 @@ class Child:
     peak_rss_mb: float = 0.0  # largest resident set size seen (sample_memory)
     log_file: object = field(default=None, repr=False)
     log_read: int = 0  # bytes of the log already returned by new_lines()
+    nice: int = 0  # scheduling: this many steps nicer than the orchestrator (best-effort nodes)
 
     def start(self) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self.log_file = open(self.log_path, "a", buffering=1)  # noqa: SIM115 - closed in reap()
         self.log_file.write(f"--- start {self.starts + 1}: {' '.join(self.command)}\n")
         self.proc = subprocess.Popen(self.command, stdout=self.log_file, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env=dict(os.environ), preexec_fn=_die_with_parent)
+                                     stdin=subprocess.DEVNULL, env=dict(os.environ),
+                                     preexec_fn=_child_setup(self.nice))
         self.starts += 1
         self.started_at = time.monotonic()
         self.exit_code = None

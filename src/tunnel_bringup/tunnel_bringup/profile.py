@@ -48,6 +48,8 @@ ORCHESTRATOR_PARAMS = ParamSet("tunnelnav profile", (
     Param("nodes", ["sim_node", "mavlink_bridge_node", "perception_node", "navigation_node", "control_node"],
           "nodes to start"),
     Param("record", True, "record every topic into bags/<run>/"),
+    Param("recorder_nice", 5, "bag_recorder runs this many nice steps below the flight nodes: on a loaded "
+          "computer the bag is written late, the control loop is never starved", at_least=0, at_most=19),
     Param("ready_timeout", 60.0, "every node must be in the graph within this", "s", greater_than=0.0),
     Param("mission_timeout", 300.0, "land and stop after this long", "s", greater_than=0.0),
     Param("landed_grace", 20.0, "after LANDED, wait this long for the disarm before stopping", "s", at_least=0.0),

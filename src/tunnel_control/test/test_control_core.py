@@ -30,15 +30,26 @@ class Fcu:
                 self.armed = self.offboard = False
 
 
-def fly(params: dict, duration: float = 60.0, pose_gap: tuple[float, float] | None = None):
+def fly(params: dict, duration: float = 60.0, pose_gap: tuple[float, float] | None = None,
+        stall: tuple[float, float] | None = None):
+    """``pose_gap``: no pose or velocity in [t0, t1). ``stall``: the node is not scheduled in [t0, t1)
+    (no cycle, no input read); the first cycle after it runs before the queued inputs are read, as
+    an rclpy executor runs a due timer first."""
     core = ControlCore(params)
     model = QuadrotorModel(QuadrotorParams(ground_z=0.0), QuadrotorState.at_rest([0, 0.3, 0], yaw=0.2))
     fcu = Fcu()
     log = []
     dt = 0.01
+    held = None  # the setpoint the FCU keeps flying while the node does not run
     for k in range(int(duration / dt)):
         t = k * dt
         s = model.state
+        if stall is not None and stall[0] <= t < stall[1]:
+            model.step(held.attitude_xyzw, held.thrust_normalised, dt, held.yaw_rate_ff) if held else \
+                model.step([0, 0, 0, 1], 0.0, dt)
+            continue
+        if stall is not None and t - dt < stall[1] <= t:
+            fcu.handle(core.step(t).mission.actions)  # the late cycle: the queued inputs are read after it
         if pose_gap is None or not pose_gap[0] <= t < pose_gap[1]:
             core.on_pose(t, s.position, s.attitude_xyzw)
             core.on_twist(t, s.velocity)
@@ -52,6 +63,7 @@ def fly(params: dict, duration: float = 60.0, pose_gap: tuple[float, float] | No
         core.on_terminated(t, bool(s.position[0] >= END_X))
         out = core.step(t)
         fcu.handle(out.mission.actions)
+        held = out.setpoint
         if out.setpoint is not None:
             model.step(out.setpoint.attitude_xyzw, out.setpoint.thrust_normalised, dt, out.setpoint.yaw_rate_ff)
         else:
@@ -107,6 +119,21 @@ def test_stale_goal_is_dropped_and_pose_gap_stops_setpoints_then_lands():
     assert fs and fs[0][0] == pytest.approx(12.31, abs=0.02) and "pose stale" in fs[0][1]
     assert any("land" in out.mission.actions for t, out, _ in log if 12.0 <= t < 12.5)
     assert not any(out.setpoint is not None for t, out, _ in log if t >= 12.31)
+
+
+def test_a_node_not_scheduled_for_longer_than_pose_timeout_is_not_a_stale_pose():
+    # the whole process stops for 0.9 s (> pose_timeout 0.8) in the autonomous flight; poses kept coming
+    core, _model, _log = fly({"trajectory": "minjerk", "pose_timeout": 0.8}, duration=25.0, stall=(8.0, 8.9))
+    assert not [h for h in core.mission.history if h[1] in (MissionState.FAILSAFE_LAND, MissionState.FAILSAFE_HOLD)]
+    assert core.stalls == 1 and core.longest_stall == pytest.approx(0.91, abs=0.015)
+    assert core.mission.history[-1][1] == MissionState.LANDED
+
+
+def test_a_pose_source_that_stopped_during_a_stall_fails_the_next_cycle():
+    core, _model, _log = fly({"trajectory": "minjerk", "pose_timeout": 0.8}, duration=25.0, stall=(8.0, 8.9),
+                            pose_gap=(8.0, 30.0))
+    fs = [(t, reason) for t, st, reason in core.mission.history if st == MissionState.FAILSAFE_LAND]
+    assert fs and "pose stale" in fs[0][1] and fs[0][0] == pytest.approx(8.91, abs=0.015)
 
 
 def test_stop_policy_land_yaws_away_from_the_nearest_wall():

@@ -28,6 +28,10 @@ from tunnel_control.reference import TRAJECTORY_PARAMS, ReferenceGenerator
 from tunnel_control.smc import CONTROLLER_PARAMS, AttitudeThrust, Reference, SlidingModeController
 from tunnel_control.trapezoid import YawRamp
 
+#: A cycle this many periods late means the node itself was not running (a loaded computer): the
+#: inputs that arrived meanwhile are still queued, so their receipt times say nothing yet.
+STALL_PERIODS = 5
+
 LOOP_PARAMS = ParamSet(
     "control loop",
     (
@@ -109,6 +113,11 @@ class ControlCore:
         self._travel_dir: np.ndarray | None = None  # direction flown when the first stop began
         self._streaming_since: float | None = None
         self._last_t: float | None = None
+        self._credit = 0.0  # this cycle: how long the node itself was not running (not the inputs' fault)
+        self.stalls = 0  # cycles that came STALL_PERIODS late or more
+        self.longest_stall = 0.0
+        self.stall = 0.0  # this cycle's lateness when it was a stall, else 0
+        self.pose_gap_max = 0.0  # the longest wait between two poses received
         self._slow_since: float | None = None
         self._start = False
         self._abort = False
@@ -116,6 +125,8 @@ class ControlCore:
     # --- inputs ------------------------------------------------------------------------------
 
     def on_pose(self, t: float, position: Any, attitude_xyzw: Any) -> None:
+        if self.fb.pose_t is not None:
+            self.pose_gap_max = max(self.pose_gap_max, t - self.fb.pose_t)
         self.fb.position = np.asarray(position, dtype=float).copy()
         self.fb.attitude_xyzw = np.asarray(attitude_xyzw, dtype=float).copy()
         self.fb.pose_t = t
@@ -210,6 +221,10 @@ class ControlCore:
 
     # --- the cycle ---------------------------------------------------------------------------
 
+    def _seen(self, receipt_t: float | None) -> float | None:
+        """A receipt time for freshness checks: moved on by this cycle's stall (``step``)."""
+        return None if receipt_t is None else receipt_t + self._credit
+
     def _pose_t(self) -> float | None:
         if self.fb.pose_t is None or self.fb.twist_t is None:
             return None
@@ -242,10 +257,21 @@ class ControlCore:
 
     def step(self, t: float) -> ControlOutput:
         """One control cycle at time t."""
-        dt = 1.0 / self.p["rate"] if self._last_t is None else min(max(t - self._last_t, 0.0), 0.1)
+        period = 1.0 / self.p["rate"]
+        gap = None if self._last_t is None else t - self._last_t
+        dt = period if gap is None else min(max(gap, 0.0), 0.1)
         self._last_t = t
+        # A late cycle is judged as if on time: a pose is stale when none came while the node ran, not
+        # when the node did not run. The queued messages are read right after this cycle, and the
+        # next one judges them (a source that really stopped fails it, one period later).
+        self._credit = gap - period if gap is not None and gap >= STALL_PERIODS * period else 0.0
+        self.stall = gap if self._credit else 0.0
+        if self._credit:
+            self.stalls += 1
+            self.longest_stall = max(self.longest_stall, gap)
         inputs = MissionInputs(
-            t=t, cloud_t=self.cloud_t, pose_t=self._pose_t(), axis_t=self.axis_t, link_up=self.link_up,
+            t=t, cloud_t=self._seen(self.cloud_t), pose_t=self._seen(self._pose_t()), axis_t=self._seen(self.axis_t),
+            link_up=self.link_up,
             armed=self.armed, offboard=self.offboard, fcu_landed=self.fcu_landed, terminated_t=self.terminated_t,
             streaming_since=self._streaming_since, start=self._start, abort=self._abort, **self._flags(t),
         )
@@ -366,7 +392,8 @@ class ControlCore:
     def _setpoint(self, t: float, dt: float) -> tuple[AttitudeThrust | None, Reference | None]:
         track = self._track
         pos, vel, att = self.fb.position, self.fb.velocity, self.fb.attitude_xyzw
-        pose_fresh = self._pose_t() is not None and t - self._pose_t() <= self.p["pose_timeout"]
+        pose_t = self._seen(self._pose_t())
+        pose_fresh = pose_t is not None and t - pose_t <= self.p["pose_timeout"]
         if track == Track.NONE or not pose_fresh or pos is None or vel is None or att is None:
             return None, None
         if track == Track.IDLE:

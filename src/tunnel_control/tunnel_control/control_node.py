@@ -211,6 +211,9 @@ class ControlNode(Node):
         self._last_tick = wall
         t = self.now()
         out = self.core.step(t)
+        if self.core.stall > 0.2:
+            self._warn("stall", f"the control loop was not scheduled for {self.core.stall:.2f} s (a loaded "
+                       "computer): the inputs are judged from the next cycle")
         for action in out.mission.actions:
             self._request(action)
         sp = out.setpoint
@@ -274,7 +277,8 @@ class ControlNode(Node):
         values: dict[str, Any] = {
             "state": state.value, "reason": self.core.mission.reason, "trajectory": self.p["trajectory"],
             "loop_period_p50_ms": self.period.percentile(50), "loop_period_p99_ms": self.period.percentile(99),
-            "step_cost_p99_ms": self.step_cost.percentile(99),
+            "step_cost_p99_ms": self.step_cost.percentile(99), "stalled_cycles": self.core.stalls,
+            "longest_stall_s": round(self.core.longest_stall, 3), "pose_gap_max_s": round(self.core.pose_gap_max, 3),
             "thrust": sp.thrust_normalised if sp is not None else float("nan"), **self.counts,
             **self._hover_values(),
         }

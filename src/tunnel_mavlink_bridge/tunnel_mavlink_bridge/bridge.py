@@ -253,6 +253,8 @@ class MavlinkBridge:
             "timesync": "synced" if self.timesync.synced else "unsynced",
             "timesync_rtt_ms": (self.timesync.rtt_ns or 0) / 1e6, "streams_requested": self.streams_requested,
             "telemetry_dropped": self.telemetry.dropped,
+            "pose_gap_fcu_max_s": round(self.telemetry.pose_gap_fcu_max, 3),
+            "pose_gap_arrival_max_s": round(self.telemetry.pose_gap_arrival_max, 3),
             "autopilot": self.personality.name if self.personality is not None else "unknown",
             "ekf_origin": self.origin_state,
         }

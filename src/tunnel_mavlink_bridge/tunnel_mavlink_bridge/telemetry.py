@@ -108,6 +108,11 @@ class TelemetryDecoder:
         self.dropped = 0
         self._attitude: tuple[np.ndarray, np.ndarray] | None = None
         self._last_boot_ms = -1
+        # the longest wait between two poses, by the FCU's clock and by their arrival here: which of
+        # the two grew tells whether the autopilot stopped sending or this end stopped reading
+        self.pose_gap_fcu_max = 0.0
+        self.pose_gap_arrival_max = 0.0
+        self._last_pose: tuple[int, int] | None = None  # (FCU ns, arrival ns)
 
     def set_link(self, up: bool) -> bool:
         """Record a link change; True if the state changed."""
@@ -152,6 +157,7 @@ class TelemetryDecoder:
                 self.dropped += 1
                 return None, False
             att, rates = self._attitude
+            self._note_pose(msg.time_boot_ms * 1_000_000, arrival_ns)
             stamp = self._stamp(msg.time_boot_ms * 1_000_000, arrival_ns)
             return VehiclePose(stamp, ned_to_enu(p), ned_to_enu(v), att, rates), False
         if kind == "ODOMETRY":
@@ -189,8 +195,15 @@ class TelemetryDecoder:
             return None
         if msg.child_frame_id in (mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_BODY_NED):
             v = quat_to_matrix(wxyz_to_xyzw(q)) @ v  # body FRD -> local NED
+        self._note_pose(msg.time_usec * 1000, arrival_ns)
         stamp = self._stamp(msg.time_usec * 1000, arrival_ns)
         return VehiclePose(stamp, ned_to_enu(p), ned_to_enu(v), mavlink_attitude_to_ros(q), frd_to_flu(rates))
+
+    def _note_pose(self, fcu_ns: int, arrival_ns: int) -> None:
+        if self._last_pose is not None and fcu_ns >= self._last_pose[0]:
+            self.pose_gap_fcu_max = max(self.pose_gap_fcu_max, (fcu_ns - self._last_pose[0]) / 1e9)
+            self.pose_gap_arrival_max = max(self.pose_gap_arrival_max, (arrival_ns - self._last_pose[1]) / 1e9)
+        self._last_pose = (fcu_ns, arrival_ns)
 
     def _stamp(self, fcu_ns: int, arrival_ns: int) -> int:
         local = self.timesync.fcu_to_local_ns(fcu_ns)

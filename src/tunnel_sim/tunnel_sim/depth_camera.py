@@ -135,11 +135,14 @@ class DepthCamera:
     :class:`tunnel_sim.scoring.WallSurface` (its mesh scene is reused), an (N, 3) array of
     wall points, or an Open3D RaycastingScene (e.g. ``other_camera.scene``, so that the cameras
     of one rig share the splats of a cloud world). Meshes are ray cast; point clouds are
-    splatted (module docstring)."""
+    splatted (module docstring). ``threads``: ray-casting threads (0: all cores)."""
 
     def __init__(self, model: CameraModel, world_or_surface: Any, splat_k: int = 4,
-                 max_splat_radius: float = 0.35):
+                 max_splat_radius: float = 0.35, threads: int = 1):
         self.model = model
+        # one thread by default: Embree's pool on every core costs ~1.6x the CPU of one thread on
+        # two cores and takes both of them in bursts, starving the flight stack beside the camera
+        self.threads = int(threads)
         self.rays = optical_rays(model)
         scene, points = _scene_or_points(world_or_surface)
         self._scene = scene if points is None else surfel_scene(points, splat_k, max_splat_radius)
@@ -179,7 +182,7 @@ class DepthCamera:
         rays = np.empty((dirs.shape[0], 6), dtype=np.float32)
         rays[:, :3] = t
         rays[:, 3:] = dirs
-        t_hit = self._scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        t_hit = self._scene.cast_rays(o3d.core.Tensor(rays), nthreads=self.threads)["t_hit"].numpy()
         return t_hit.reshape(self.model.height, self.model.width).astype(np.float32)
 
 

@@ -43,7 +43,10 @@ class WallSurface:
             import open3d as o3d
 
             q = o3d.core.Tensor(pts.astype(np.float32))
-            return self._scene.compute_distance(q).numpy().astype(float)
+            # a live clearance query stays on one core (beside the flight stack); a whole trajectory
+            # scored at the end uses them all
+            threads = 1 if len(pts) < 1000 else 0
+            return self._scene.compute_distance(q, nthreads=threads).numpy().astype(float)
         k = self.world.distance_k
         d, _ = self._tree.query(pts, k=k)
         return d if k == 1 else d[:, -1]
@@ -73,7 +76,7 @@ class WallSurface:
         import open3d as o3d
 
         ray = np.array([[p[0], p[1], p[2], 0.0, 0.0, -1.0]], dtype=np.float32)
-        t = float(self._scene.cast_rays(o3d.core.Tensor(ray))["t_hit"].numpy()[0])
+        t = float(self._scene.cast_rays(o3d.core.Tensor(ray), nthreads=1)["t_hit"].numpy()[0])
         return float(p[2] - t) if np.isfinite(t) else None
 
     def nearest_points(self, point: np.ndarray, k: int) -> np.ndarray:
@@ -94,7 +97,7 @@ class WallSurface:
         dirs = np.zeros_like(d)
         dirs[ok] = d[ok] / length[ok, None]
         rays = np.hstack([np.nan_to_num(path[:-1]), dirs]).astype(np.float32)
-        t_hit = self._scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        t_hit = self._scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)["t_hit"].numpy()
         hit = np.flatnonzero(ok & (t_hit <= np.nan_to_num(length)))
         return int(hit[0]) if hit.size else None
 

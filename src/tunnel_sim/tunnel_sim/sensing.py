@@ -95,7 +95,7 @@ class LineOfSight:
         dirs = np.zeros_like(d)
         dirs[ok] = d[ok] / dist[ok, None]
         rays = np.hstack([np.broadcast_to(c, d.shape), dirs]).astype(np.float32)
-        t_hit = self.surface.scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        t_hit = self.surface.scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)["t_hit"].numpy()
         # the point lies on the wall, so the first hit is the point itself when it is visible
         return ok & (t_hit >= dist - (0.02 + 1e-3 * dist))
 
