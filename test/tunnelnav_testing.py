@@ -150,14 +150,15 @@ class RosProbe:
 # --- whole-graph flights (tunnelnav demo in a subprocess) ------------------------------------
 
 #: Freshness limits for flights on a shared CI machine: a process of the graph may be descheduled
-#: there for up to about a second (measured on the 2-core runners with one core kept busy: the
-#: autopilot's own clock showed 0.9 s between two poses it sent; never on the vehicle's own
-#: computer), which the flight tests must not read as a lost pose or setpoint stream. The vehicle's
-#: defaults (0.3 s, 0.25 s) stay in config/; the failsafe tests set their own causes (a killed
-#: node, a frozen FCU) and assert the cause, not the time.
-SHARED_LINK_TIMEOUT = 2.5
-SHARED_OFFBOARD_LOSS = 2.5
-SHARED_MACHINE = ("control_node.pose_timeout=1.5", "mavlink_bridge_node.setpoint_timeout=0.6",
+#: there for more than a second (measured on the 2-core runners: the simulated autopilot's own clock
+#: showed up to 1.65 s between two poses it sent in a plain `make test`, 3.4 s with one core kept
+#: busy; never on the vehicle, where the autopilot has its own processor), which the flight tests
+#: must not read as a lost pose, link or setpoint stream. The vehicle's defaults (0.3 s, 1 s,
+#: 0.25 s) stay in config/; the failsafe tests set their own causes (a killed node, a frozen FCU)
+#: and assert the cause, not the time.
+SHARED_LINK_TIMEOUT = 4.0
+SHARED_OFFBOARD_LOSS = 4.0
+SHARED_MACHINE = ("control_node.pose_timeout=3.0", "mavlink_bridge_node.setpoint_timeout=0.6",
                   f"mavlink_bridge_node.link_timeout={SHARED_LINK_TIMEOUT}",
                   f"sim_node.fcu.offboard_loss_timeout={SHARED_OFFBOARD_LOSS}")
 #: The same for an autopilot run on its own (``sim_fcu --param``): its offboard-loss time (PX4's
