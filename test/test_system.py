@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from tunnelnav_testing import SHARED_LINK_TIMEOUT, Demo, bag_topics
+from tunnelnav_testing import Demo, bag_topics
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow, pytest.mark.xdist_group("graph")]
 
@@ -98,13 +98,17 @@ def test_killing_perception_in_flight_holds_then_lands(tmp_path):
     assert json.loads((tmp_path / "kill_perception" / "summary.json").read_text())["collided"] is False
 
 
+LINK_TIMEOUT = 1.0
+
+
 def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
     """The cause and the order, from the nodes' own records: the bridge declares the link lost for
     silence longer than link_timeout (its own measurement of the quiet time, in its log), after the
     kill, and the mission hands over to the autopilot. How soon is the watchdog's rule, tested on a
     simulated clock (test_link_watchdog) and measured by `tunnelnav bench --only mavlink_link_loss`."""
     run = tmp_path / "kill_fcu"
-    demo = Demo(run, record=False)
+    # the vehicle's link timeout: the run stops (sim_node died) before the shared machine's would
+    demo = Demo(run, f"mavlink_bridge_node.link_timeout={LINK_TIMEOUT}", "control_node.pose_timeout=0.8", record=False)
     demo.wait_for("mission AUTONOMOUS")
     os.kill(demo.child_pid("sim_node"), signal.SIGKILL)  # the simulated PX4 lives in sim_node
     demo.wait_for("FCU link lost", timeout=60.0)
@@ -114,7 +118,7 @@ def test_killing_the_simulated_fcu_is_reported_as_link_loss(tmp_path):
     bridge_log = (run / "logs" / "mavlink_bridge_node.log").read_text()
     quiet = re.findall(r"link LOST: no message from the FCU for ([0-9.]+) s", bridge_log)
     assert len(quiet) == 1, bridge_log[-3000:]
-    assert float(quiet[0]) >= SHARED_LINK_TIMEOUT  # never declared early (printed to 10 ms: just over reads equal)
+    assert float(quiet[0]) >= LINK_TIMEOUT  # never declared early (printed to 10 ms: just over reads equal)
     assert "FAILSAFE_LAND" in demo.phases(), out  # the pose stops first or the link: either hands over
 
 
