@@ -63,7 +63,10 @@ def bench_graph_latency() -> list[BenchResult]:
     control = yaml.safe_load((root / "config" / "control.yaml").read_text())["control_node"]["ros__parameters"]
     params = {
         "mavlink_bridge_node": {"fcu_url": f"udpin:127.0.0.1:{bridge_port}"},
-        "perception_node": {**rig, "rate_hz": CLOUD_RATE, "d1": 1.25, "d2": 1.75, "n_sections": 3},
+        # the frames are rendered along a fixed path, not from the pose flown: one frame each (the
+        # paper's method), a map would register them where the vehicle is and see a false tunnel
+        "perception_node": {**rig, "rate_hz": CLOUD_RATE, "d1": 1.25, "d2": 1.75, "n_sections": 3,
+                            "map_horizon": 0.0, "section_sizing": "fixed"},
         "navigation_node": {"v": 0.4, "d1": 1.25, "d2": 1.75, "r": 0.5},
         "control_node": {**control, "mission_timeout": 120.0, "axis_timeout": 30.0},
     }
@@ -78,7 +81,7 @@ def bench_graph_latency() -> list[BenchResult]:
                                 ("navigation_node", ("tunnel_navigation", "navigation_node")),
                                 ("control_node", ("tunnel_control", "control_node")))]
     observed = tmp / "observed.json"
-    children.append(Child("observer", [sys.executable, "-m", "tunnel_bringup.bench_graph", "observe", str(observed)],
+    children.append(Child("observer", [sys.executable, "-m", "tunnel_bench.graph", "observe", str(observed)],
                           tmp / "observer.log"))
     rclpy.init()
     node = rclpy.create_node("bench_graph")
@@ -202,4 +205,4 @@ if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "observe":
         observe(Path(sys.argv[2]))
     else:
-        sys.exit("usage: python -m tunnel_bringup.bench_graph observe OUT.json")
+        sys.exit("usage: python -m tunnel_bench.graph observe OUT.json")
