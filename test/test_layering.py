@@ -6,12 +6,14 @@ or inside a function):
   importing package's package.xml (``depend`` / ``exec_depend``; ``test_depend`` for its tests);
 - the algorithm packages never import the simulator, the bringup or the benchmarks;
 - the algorithm cores import no rclpy: only the modules that are nodes (or node support) may;
-- no runtime package imports ``tunnel_bench``.
+- no runtime package imports ``tunnel_bench``;
+- every ``python -m pkg.mod`` a process is started with names a module that exists.
 """
 
 from __future__ import annotations
 
 import ast
+import itertools
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -208,3 +210,31 @@ def test_every_package_is_a_python_package(package):
     """colcon's setup.py (find_packages) installs nothing of a folder without __init__.py."""
     assert (SRC / package / package / "__init__.py").is_file()
     assert (SRC / package / "resource" / package).is_file() and (SRC / package / "setup.py").is_file()
+
+
+def _module_file(module: str) -> Path | None:
+    """The source file of a workspace module ``pkg.mod`` (a module or a package), or None."""
+    parts = module.split(".")
+    base = SRC / parts[0] / Path(*parts)
+    for candidate in (base.with_suffix(".py"), base / "__init__.py", base / "__main__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def test_every_module_started_with_python_dash_m_exists():
+    """A child process started as ``python -m pkg.mod`` names a module that is there (a module moved
+    without its callers would only fail when that process starts)."""
+    missing = []
+    for path in SRC.rglob("*.py"):
+        tree = ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.List | ast.Tuple):
+                continue
+            items = node.elts
+            for a, b in itertools.pairwise(items):
+                if (isinstance(a, ast.Constant) and a.value == "-m" and isinstance(b, ast.Constant)
+                        and isinstance(b.value, str) and b.value.split(".")[0] in PACKAGES
+                        and _module_file(b.value) is None):
+                    missing.append(f"{path.relative_to(SRC)}:{b.lineno}: python -m {b.value}")
+    assert not missing, "\n".join(missing)
