@@ -146,6 +146,17 @@ def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np
     return point + (float(np.dot(origin - point, normal)) / denom) * direction
 
 
+def angles_around(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """Angle (radians, -pi..pi) of each point around the line (point, direction), from an axis
+    across the line and level (or across it and x when the line is near vertical)."""
+    rel = np.asarray(points, dtype=float) - point
+    rel = rel - np.outer(rel @ direction, direction)
+    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
+        np.cross(direction, [1.0, 0.0, 0.0]))
+    e2 = np.cross(direction, e1)
+    return np.arctan2(rel @ e2, rel @ e1)
+
+
 def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 12,
                      share: float = 0.25) -> float:
     """Share of ``bins`` equal sectors around the line (point, direction) that hold a fair share of
@@ -153,12 +164,7 @@ def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarra
     for the walls of a tunnel seen all round, ~1/4 for a floor alone."""
     if len(points) == 0:
         return 0.0
-    rel = np.asarray(points, dtype=float) - point
-    rel = rel - np.outer(rel @ direction, direction)
-    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
-        np.cross(direction, [1.0, 0.0, 0.0]))
-    e2 = np.cross(direction, e1)
-    a = np.arctan2(rel @ e2, rel @ e1)
+    a = angles_around(points, point, direction)
     counts = np.bincount(np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins, minlength=bins)
     return float(np.count_nonzero(counts >= max(1.0, share * len(points) / bins))) / bins
 
@@ -169,12 +175,7 @@ def largest_gap(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bi
     the roof was never seen, 2 pi without points."""
     if len(points) == 0:
         return 2 * math.pi
-    rel = np.asarray(points, dtype=float) - point
-    rel = rel - np.outer(rel @ direction, direction)
-    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
-        np.cross(direction, [1.0, 0.0, 0.0]))
-    e2 = np.cross(direction, e1)
-    a = np.arctan2(rel @ e2, rel @ e1)
+    a = angles_around(points, point, direction)
     filled = np.zeros(bins, dtype=bool)
     filled[np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins] = True
     if filled.all():
