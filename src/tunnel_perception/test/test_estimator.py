@@ -18,7 +18,7 @@ from tunnel_perception.pipeline import (
     AxisEstimator,
     heading_from,
 )
-from tunnel_perception.robust import step2_section_distances, step9_counter
+from tunnel_perception.robust import VALID, Candidate, step2_section_distances, step8_closest_two, step9_counter
 from tunnel_perception.simple import alpha_angle, simple_axis
 from tunnel_perception.voxel_cloud import voxel_downsample
 
@@ -76,6 +76,16 @@ def test_velocity_turns_the_sections():
     r = AxisEstimator().estimate(_pipe(length=8.0), v)
     np.testing.assert_allclose(r.heading, v / np.linalg.norm(v))
     assert abs(float(r.g1 @ r.heading) - 1.25) < 0.1  # G1 lies in the first section plane
+
+
+def test_step8_takes_two_distinct_points_for_the_axis():
+    c = np.zeros(3)
+    at = lambda x, i: Candidate(np.array([x, 0.0, 0.0]), i, VALID, 1.0)  # noqa: E731
+    # two adjustments landed on one point: G2 is the next valid point, not the same one again
+    g1, g2 = step8_closest_two([at(1.0, 0), at(1.0, 1), at(2.0, 2)], c)
+    assert g1.position[0] == 1.0 and g2.position[0] == 2.0
+    # only one distinct point: no axis this cycle (step 9 counts it)
+    assert step8_closest_two([at(1.0, 0), at(1.0 + 1e-9, 1)], c) is None
 
 
 def test_step9_counter_terminates_after_k_empty_cycles_and_resets():

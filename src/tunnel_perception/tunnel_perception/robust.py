@@ -131,12 +131,20 @@ def step6_adjust(g: np.ndarray, d_g: float, c: np.ndarray, index: BruteForceInde
     return g + (n / norm) * (d_safe - d_g + push_margin)
 
 
+#: Step 8's G2 lies at least this far from G1: two adjustments (step 6) may land on one point, and
+#: the axis direction G1 -> G2 (what navigation steers by) needs two distinct points.
+MIN_AXIS_SEPARATION = 0.05  # m
+
+
 def step8_closest_two(candidates: Sequence[Candidate], c: np.ndarray) -> tuple[Candidate, Candidate] | None:
-    """Step 8: the two valid points of L closest to the vehicle, nearer first (G1, G2)."""
+    """Step 8: the two valid points of L closest to the vehicle, nearer first (G1, G2); G2 the
+    nearest valid point at least :data:`MIN_AXIS_SEPARATION` from G1."""
     valid = sorted((x for x in candidates if x.valid), key=lambda x: float(np.linalg.norm(x.position - c)))
-    if len(valid) < 2:
+    if not valid:
         return None
-    return valid[0], valid[1]
+    first = valid[0]
+    second = next((x for x in valid[1:] if np.linalg.norm(x.position - first.position) >= MIN_AXIS_SEPARATION), None)
+    return None if second is None else (first, second)
 
 
 def path_samples(c: np.ndarray, g1: np.ndarray, g2: np.ndarray, spacing: float) -> np.ndarray:
