@@ -155,7 +155,8 @@ def test_routes_are_validated_and_replaced():
 
 def test_the_sizer_moves_the_sections_out_to_the_nearest_whole_cross_section():
     """A 2.5 m pipe of which only what a forward camera sees from the origin is known (58 deg
-    vertical field): the near rings hold a band of the walls, the ring from ~4.5 m on is whole."""
+    vertical field): the near rings hold a band of the walls; from ~3.9 m on the roof and the floor
+    left unseen are narrower than sizing_max_gap (60 deg: D tan 29 deg >= 2.5 cos 30 deg)."""
     base = np.array([1.25, 1.5, 1.75])
     world = pipe(-2, 12, radius=2.5, n=60000)
     seen = world[(world[:, 0] > 0) & (np.abs(np.arctan2(world[:, 2], world[:, 0])) < math.radians(29))
@@ -163,7 +164,7 @@ def test_the_sizer_moves_the_sections_out_to_the_nearest_whole_cross_section():
     auto = SectionSizer({"section_sizing": "auto"}, base, 5.0)
     auto.radius = 2.5
     geo = auto.geometry(seen, X, 0.1, 5)
-    assert 4.0 <= geo.distances[0] <= 5.0, geo.distances  # 2.5 / tan(29 deg) = 4.5 m
+    assert 3.5 <= geo.distances[0] <= 4.5, geo.distances  # 2.5 cos 30 deg / tan 29 deg = 3.9 m
     np.testing.assert_allclose(np.diff(geo.distances), np.diff(base))
     assert geo.max_range >= math.hypot(geo.distances[-1], 5.0) - 0.2
     # the whole pipe known (the local map after a while): back in, one step a cycle

@@ -64,6 +64,11 @@ from tunnel_perception.sizing import SIZING_PARAMS, SectionSizer
 #: Estimates that may run back to back (the token bucket's size): a camera at rate_hz jitters
 #: around its period, and a cloud that comes early must not be skipped for it.
 BURST = 2.0
+#: The local map's default radius: a depth camera's reach (the D435's ~10 m). A wall at h from the
+#: optical axis enters a camera of vertical field 2 phi at h / sin(phi) from it: 8.3 m for a D435
+#: flying 4 m above the floor of a 5 m drift. A smaller map drops that floor before the vehicle
+#: reaches it, and the sections there never hold it.
+MAP_RADIUS = 10.0
 
 CORE_PARAMS = ParamSet("perception core", (
     Param("rate_hz", 10.0, "most estimates per second (paper: 2-10 Hz); a cloud is processed on arrival when "
@@ -87,7 +92,7 @@ CORE_PARAMS = ParamSet("perception core", (
 ), relations=(
     lambda p: require(p["map_horizon"] == 0 or p["voxel_size"] > 0,
                       "the local map (map_horizon > 0) needs voxel_size > 0 (or set map_horizon 0: one frame)"),
-)).merged(PERCEPTION_PARAMS, LOCAL_MAP_PARAMS.with_defaults(map_radius=6.0, map_horizon=15.0), SIZING_PARAMS,
+)).merged(PERCEPTION_PARAMS, LOCAL_MAP_PARAMS.with_defaults(map_radius=MAP_RADIUS, map_horizon=15.0), SIZING_PARAMS,
           JUNCTION_PARAMS, name="perception")
 
 

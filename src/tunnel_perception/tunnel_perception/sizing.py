@@ -51,7 +51,7 @@ SIZING_PARAMS = ParamSet(
         Param("section_sizing", "auto", "'auto': the sections move out to the nearest whole cross-section and the "
               "range follows the tunnel radius; 'fixed': d1, d2 (or distances) and max_range as given (the paper's "
               "method)", choices=SIZING_MODES),
-        Param("sizing_max_gap", 30.0, "auto: a section is whole when no angle around the heading line wider than "
+        Param("sizing_max_gap", 60.0, "auto: a section is whole when no angle around the heading line wider than "
               "this is empty of its points", "deg", greater_than=0.0, less_than=180.0),
         Param("sizing_step", 0.25, "auto: candidate section distances every this much from d1", "m", greater_than=0.0),
         Param("sizing_reach", 3.0, "auto: candidate distances up to this many tunnel radii", greater_than=0.0),
