@@ -10,8 +10,9 @@ while airborne, whether it collided, the mean speed and why the flight ended.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -73,9 +74,17 @@ def bench_flights() -> list[BenchResult]:
     root = repo_root()
     worlds = flight_worlds(root)
     workers = max(1, min(len(worlds), os.cpu_count() or 1))
+    print(f"bench flights: {len(worlds)} closed-loop flights on {workers} processes (minutes each)...",
+          file=sys.stderr, flush=True)
+    results: dict[str, dict[str, Any]] = {}
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(fly_world, worlds, [str(root)] * len(worlds)))
-    return [_row(r) for r in results]
+        futures = {pool.submit(fly_world, w, str(root)): w for w in worlds}
+        for done in as_completed(futures):
+            r = done.result()
+            results[futures[done]] = r
+            print(f"bench flights: {Path(r['world']).stem} flown ({len(results)}/{len(worlds)})", file=sys.stderr,
+                  flush=True)
+    return [_row(results[w]) for w in worlds]
 
 
 BENCHES = {"flights": bench_flights}
