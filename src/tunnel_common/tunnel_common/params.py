@@ -180,8 +180,11 @@ class ParamSet:
                 f"unknown parameter '{unknown[0]}' for {self.name} (known: {', '.join(sorted(self.names))})"
             )
         out = {p.name: p.coerce(values[p.name]) if p.name in values else p.coerce(p.default) for p in self}
+        # with allow_unknown, relations also see the caller's other values (e.g. perception's range check
+        # reads section_sizing, a parameter of the core that owns the estimator)
+        context = {**{k: values[k] for k in unknown}, **out}
         for relation in self.relations:
-            problem = relation(out)
+            problem = relation(context)
             if problem:
                 raise ParameterError(problem)
         return out

@@ -88,6 +88,13 @@ def test_step8_takes_two_distinct_points_for_the_axis():
     assert step8_closest_two([at(1.0, 0), at(1.0 + 1e-9, 1)], c) is None
 
 
+def test_sections_beyond_max_range_are_refused_unless_the_range_follows_them():
+    with pytest.raises(ParameterError, match="max_range"):
+        AxisEstimator({"d1": 2.0, "d2": 5.0, "max_range": 5.0})
+    # under the core's section sizing the range follows the sections (world g's d2 = 5 m)
+    AxisEstimator({"d1": 2.0, "d2": 5.0, "max_range": 5.0, "section_sizing": "auto"})
+
+
 def test_step9_counter_terminates_after_k_empty_cycles_and_resets():
     assert step9_counter(0, 1, 3) == (1, False)
     assert step9_counter(2, 0, 3) == (3, True)
