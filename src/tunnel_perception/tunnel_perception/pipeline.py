@@ -96,6 +96,8 @@ PERCEPTION_PARAMS = ParamSet(
         Param("normal_k", 12, "points of the neighbourhood whose PCA gives a surface normal", at_least=3),
         Param("push_margin", 0.1, "step 6 moves an invalid point by d_safe - d_g,i + push_margin", "m",
               greater_than=0.0),
+        Param("adjust_rounds", 3, "steps 6-7 are repeated on a point still invalid after its push, up to this many "
+              "pushes (clutter beside clutter: a duct over a machine); 1: the paper's single push", at_least=1),
         Param("centroid", "angular", "step 4's centroid: 'points' (the paper's gravity centre) or 'angular' (the "
               "mean of the section's 10 deg sectors around the heading line: the middle between the walls, however "
               "unevenly they were sampled)", choices=CENTROIDS),

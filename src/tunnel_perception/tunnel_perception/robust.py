@@ -136,6 +136,40 @@ def step6_adjust(g: np.ndarray, d_g: float, c: np.ndarray, index: BruteForceInde
 MIN_AXIS_SEPARATION = 0.05  # m
 
 
+def steps6_7_adjust(invalid: Sequence[Candidate], cloud: WsSource, c: np.ndarray, p: dict,
+                    normals_for: Callable[[BruteForceIndex], MeanNormalFn]) -> list[Candidate]:
+    """Steps 6-7 on the invalid points of L: push each (step 6) and validate the result (step 7);
+    a point still invalid is pushed again from where it landed, up to ``adjust_rounds`` pushes in
+    all (1: the paper). Returns the adjusted points, ADJUSTED or ADJUSTED_INVALID (the last push)."""
+    out: list[Candidate] = []
+    pending = list(invalid)
+    rounds = int(p.get("adjust_rounds", 1))
+    for round_ in range(rounds):
+        if not pending:
+            break
+        # the neighbourhoods step 6 uses around the points still invalid
+        cloud.add_balls(np.array([x.position for x in pending]),
+                        np.array([x.clearance for x in pending]) + neighbourhood_reach(p["voxel_size"]))
+        index = BruteForceIndex(cloud.points)
+        if not len(index):
+            break
+        mean_normal = normals_for(index)
+        moved = np.array([step6_adjust(x.position, x.clearance, c, index, mean_normal, p["nearest_k"], p["d_safe"],
+                                       p["push_margin"]) for x in pending])
+        cloud.add_balls(moved, np.minimum(p["d_safe"], cloud.clearance_bound(moved)))
+        d_a, ok_a = step5_validate(moved, BruteForceIndex(cloud.points), p["d_safe"])
+        last = round_ == rounds - 1
+        still = []
+        for x, m, dist, good in zip(pending, moved, d_a, ok_a, strict=True):
+            cand = Candidate(m, x.section, ADJUSTED if good else ADJUSTED_INVALID, float(dist))
+            if good or last:
+                out.append(cand)
+            else:
+                still.append(cand)
+        pending = still
+    return out
+
+
 def step8_closest_two(candidates: Sequence[Candidate], c: np.ndarray) -> tuple[Candidate, Candidate] | None:
     """Step 8: the two valid points of L closest to the vehicle, nearer first (G1, G2); G2 the
     nearest valid point at least :data:`MIN_AXIS_SEPARATION` from G1."""
@@ -240,19 +274,7 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
         d_g, ok = step5_validate(g[present], BruteForceIndex(cloud.points), p["d_safe"])
         for i, dist, good in zip(present, d_g, ok, strict=True):
             candidates.append(Candidate(g[i], int(i), VALID if good else INVALID, float(dist)))
-        if not ok.all():  # the neighbourhoods step 6 uses around the invalid points
-            cloud.add_balls(g[present[~ok]], d_g[~ok] + neighbourhood_reach(p["voxel_size"]))
-        index = BruteForceIndex(cloud.points)
-        mean_normal = normals_for(index)
-        adjusted = [(cand.section, step6_adjust(cand.position, cand.clearance, c, index, mean_normal, p["nearest_k"],
-                                                p["d_safe"], p["push_margin"]))
-                    for cand in candidates if cand.status == INVALID and len(index)]
-        if adjusted:  # step 7: add the adjusted points to L and validate them
-            moved = np.array([m for _, m in adjusted])
-            cloud.add_balls(moved, np.minimum(p["d_safe"], cloud.clearance_bound(moved)))
-            d_a, ok_a = step5_validate(moved, BruteForceIndex(cloud.points), p["d_safe"])
-            for (i, m), dist, good in zip(adjusted, d_a, ok_a, strict=True):
-                candidates.append(Candidate(m, i, ADJUSTED if good else ADJUSTED_INVALID, float(dist)))
+        candidates += steps6_7_adjust([x for x in candidates if x.status == INVALID], cloud, c, p, normals_for)
     pick = step8_closest_two(candidates, c)
     if pick is None:
         return RobustOutcome(candidates, sections, None, None, False)

@@ -17,7 +17,8 @@ cross-section is whole, whatever the tunnel's size and the camera's field of vie
 - D_1 moves out at once (an incomplete section is never used) and back in by at most
   ``sizing_step`` a cycle (no jumps of the goal);
 - the tunnel radius rho (the median distance of a whole section's points from its centre,
-  smoothed over ``sizing_time_constant``; sections with a gap do not count) sizes the reach of
+  smoothed over ``sizing_time_constant``; sections with a gap over :data:`RADIUS_MAX_GAP` do not
+  count) sizes the reach of
   the ladder, the junction gate (:mod:`tunnel_perception.junctions`) and the range:
   max(``max_range``, the distance to the corners of the farthest section) up to
   ``sizing_range_max``;
@@ -61,6 +62,12 @@ SIZING_PARAMS = ParamSet(
               greater_than=0.0),
     ),
 )
+
+
+#: The radius is measured on rings seen nearly all round (deg): a ring with a wider gap (a shadow,
+#: a bend's oblique cut) may still place the sections, but its centre and its median radius are
+#: biased, and the radius sizes the junction gate.
+RADIUS_MAX_GAP = 30.0
 
 
 def section_radius(points: np.ndarray, labels: np.ndarray, min_points: int, heading: np.ndarray | None = None,
@@ -169,7 +176,8 @@ class SectionSizer:
         if hold:
             self._t = t
             return
-        r = section_radius(points, labels, min_points, heading, math.radians(self.p["sizing_max_gap"]))
+        gap = math.radians(min(RADIUS_MAX_GAP, self.p["sizing_max_gap"]))
+        r = section_radius(points, labels, min_points, heading, gap)
         if r is None:
             return
         self.samples += 1
