@@ -24,9 +24,9 @@ from tunnel_bringup.processes import free_udp_port
 from tunnelnav_testing import (
     SHARED_AUTOPILOT,
     Demo,
+    autopilot_priority,
     bag_statuses,
     bag_topics,
-    flight_priority,
     node_executable,
     stop_process,
 )
@@ -53,7 +53,7 @@ class ExternalFcu:
         self.log = log
         self._out = open(log, "w")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(cmd, stdout=self._out, stderr=subprocess.STDOUT, env=dict(os.environ),
-                                     start_new_session=True, preexec_fn=flight_priority)
+                                     start_new_session=True, preexec_fn=autopilot_priority)
         deadline = time.monotonic() + 20
         while "MAVLink 2 on udp" not in log.read_text():
             assert self.proc.poll() is None and time.monotonic() < deadline, log.read_text()

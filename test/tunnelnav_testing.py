@@ -179,6 +179,23 @@ def flight_priority() -> None:
         os.setpriority(os.PRIO_PROCESS, 0, FLIGHT_NICE)
 
 
+#: Real-time priority (SCHED_RR) of an autopilot simulated in its own process. A flight controller
+#: is its own hardware: the companion computer's load never deschedules it, and the world it
+#: simulates does not pause. On this shared 2-core machine a normal-priority ``sim_fcu`` went
+#: unscheduled for up to 3.4 s by its own clock with one core busy (its pose stream stopped, and
+#: the stack rightly failed safe on a stale pose). It sleeps between physics steps (~15-25 % of
+#: one core), so the priority costs the stack little; the stack's nodes keep FLIGHT_NICE.
+AUTOPILOT_RT_PRIORITY = 10
+
+
+def autopilot_priority() -> None:
+    """``preexec_fn`` of a simulated autopilot's process: SCHED_RR when permitted, else FLIGHT_NICE."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(AUTOPILOT_RT_PRIORITY))
+    except (OSError, AttributeError):
+        flight_priority()
+
+
 class Demo:
     """`tunnelnav demo` in a subprocess; its output lines are collected with their arrival times.
 
