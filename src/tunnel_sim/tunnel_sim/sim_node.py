@@ -107,6 +107,8 @@ BASE_PARAMS = ParamSet("sim_node", (
     Param("world", "lab2", "world to fly: a-g, lab1-lab3, a procedural world (t_junction, duct, ...) or a "
           ".ply/.pcd/.npy file"),
     Param("world_density", 60.0, "wall points per m^2 for scoring a mesh world", "1/m^2", greater_than=0.0),
+    Param("world_config_dirs", [], "folders also searched for a world file's sidecar <stem>.json (start, heading, "
+          "axis; tunnelnav demo passes config/worlds)", strings=True),
     CAMERAS_PARAM,
     Param("camera_rate", 15.0, "frame rate of every simulated camera", "Hz", greater_than=0.0, at_most=60.0),
     Param("camera_scale", 0.5, "image size relative to the camera model (0.5: D435 at 320 x 240)",
@@ -143,7 +145,8 @@ class SimNode(Node):
         self.progress = progress_logger(self)  # the orchestrator shows these lines
         self.progress.info(f"loading world {self.p['world']}...")
         t0 = time.perf_counter()
-        self.world = load_world(self.p["world"], {"world_density": self.p["world_density"]})
+        self.world = load_world(self.p["world"], {"world_density": self.p["world_density"]},
+                                config_dirs=tuple(Path(d) for d in self.p["world_config_dirs"]))
         self.surface = WallSurface(self.world)
         self.progress.info(f"world {describe_world(self.world)}: loaded in {time.perf_counter() - t0:.1f} s")
         self.rng = np.random.default_rng(self.p["seed"]) if self.p["camera_noise"] else None

@@ -190,6 +190,14 @@ def _vec3(v: Any, what: str) -> np.ndarray:
     return a
 
 
+def world_file_sidecar(spec: str, config_dirs: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """The sidecar of a world file (start, heading, axis, params; see :func:`load_world`), {} for a
+    built-in world or a file without one."""
+    if spec in SCENARIOS or spec in _lab_names() or not Path(spec).suffix:
+        return {}
+    return _sidecar(Path(spec), config_dirs)
+
+
 def _sidecar(path: Path, config_dirs: tuple[Path, ...]) -> dict[str, Any]:
     for cand in [Path(str(path) + ".json"), path.with_suffix(".json"),
                  *(d / (path.stem + ".json") for d in config_dirs)]:

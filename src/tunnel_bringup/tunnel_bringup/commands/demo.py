@@ -24,11 +24,14 @@ def run(args: argparse.Namespace) -> int:
 
     from tunnel_bringup.cli import repo_root
     from tunnel_bringup.orchestrator import run_orchestrator
+    from tunnel_bringup.world_overrides import world_overrides
 
     root = repo_root()
     overrides = list(args.param)
     if args.world:
-        overrides.append(f"sim_node.world={args.world}")
+        # the world's sidecar first: the user's -p win
+        overrides = [f"sim_node.world={args.world}", *world_overrides(args.world, (root / "config" / "worlds",)),
+                     *overrides]
     if args.no_record:
         overrides.append("tunnelnav.record=false")
     if args.fcu:
