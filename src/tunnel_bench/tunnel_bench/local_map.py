@@ -12,7 +12,8 @@ than the 3 s horizon), single thread; the flight is flown three times through fr
 evolve identically) and each frame counts with its least time, as the machines are shared.
 The pipe is flown with the default radius and horizon (5 m, 3 s: the top and bottom of its
 sections, last seen 4.5 m ahead and 5.2 m away, are never in the map) and with the 6 m, 5 s
-its geometry needs (:mod:`tunnel_perception.local_map`, Geometry).
+its geometry needs (:mod:`tunnel_perception.local_map`, Geometry), and with perception_node's
+defaults (10 m, 15 s; the 7 s flight fills 7 s of its horizon).
 
 Quality: G1 and G2 of the robust algorithm on the map's W_s against those of the one-frame
 pipeline (``AxisEstimator.estimate_views``), as the distance of G to the tunnel's true axis
@@ -126,7 +127,9 @@ def bench_local_map() -> list[BenchResult]:
     steady = int(STEADY_S * RATE_HZ)
     with one_blas_thread():
         flights = {name: _flight(name, 7.0, rng) for name in ("pipe", "lab")}
-        for world_name, radius, horizon in (("pipe", 5.0, 3.0), ("pipe", 6.0, 5.0), ("lab", 5.0, 3.0)):
+        # the last: perception_node's defaults (a D435's reach; the 7 s flight fills 7 of its 15 s)
+        for world_name, radius, horizon in (("pipe", 5.0, 3.0), ("pipe", 6.0, 5.0), ("lab", 5.0, 3.0),
+                                            ("pipe", 10.0, 15.0)):
             frames, axis = flights[world_name]
             # the same flight three times (the map evolves identically): each frame's least time
             runs = [_timed_flight(frames, radius, horizon, keep=k == 0) for k in range(RUNS)]
