@@ -9,9 +9,11 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from tunnel_sim.fcu_process import FcuProcess
 from tunnel_sim.sim_fcu import SimFcuConfig
+from tunnel_sim.sim_fcu_dynamics import make_dynamics
 
 
 def _pid_alive(pid: int) -> bool:
@@ -47,6 +49,17 @@ def test_the_snapshot_mirrors_the_child_and_mavlink_answers():
     finally:
         fcu.stop()
     assert not fcu.alive()
+
+
+@pytest.mark.parametrize("kind", ["quadrotor", "point_mass"])
+def test_the_ground_follows_the_world_s_floor(kind):
+    """A tunnel that descends below the take-off point: the floor the vehicle comes down on is the
+    world's (sim_node looks it up under the vehicle), not the flight controller's start level."""
+    model = make_dynamics(kind, 0.5, [0.0, 0.0, 1.0], 0.0, ground_z=0.0)
+    model.set_ground(-0.5)
+    for _ in range(300):  # no thrust: it drops onto the new floor
+        model.step([0.0, 0.0, 0.0, 1.0], 0.0, 0.01)
+    assert abs(model.state.position[2] + 0.5) < 1e-6 and model.state.landed
 
 
 CHILD = """

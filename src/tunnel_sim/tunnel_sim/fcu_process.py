@@ -11,6 +11,7 @@ sees the link drop), and on SIGTERM/SIGINT.
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -29,7 +30,8 @@ _MODE_LEN = 32
 MIRROR_RATE_HZ = 250.0
 
 
-def _child(config: SimFcuConfig, values: Any, mode: Any, seq: Any, port: Any, ready: Any, parent: int) -> None:
+def _child(config: SimFcuConfig, values: Any, mode: Any, seq: Any, port: Any, ready: Any, parent: int,
+           ground: Any) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     signal.signal(signal.SIGINT, lambda *_: sys.exit(0))
     fcu = SimFcu(config).start()
@@ -37,7 +39,12 @@ def _child(config: SimFcuConfig, values: Any, mode: Any, seq: Any, port: Any, re
     ready.set()
     period = 1.0 / MIRROR_RATE_HZ
     try:
+        applied = math.nan
         while os.getppid() == parent:
+            floor = float(ground.value)
+            if math.isfinite(floor) and floor != applied:
+                fcu.set_ground(floor)
+                applied = floor
             s = fcu.snapshot()
             record = [s.time, *s.position, *s.velocity, *s.attitude_xyzw, *s.body_rates, float(s.landed),
                       float(s.armed), float(s.failsafe), s.thrust, s.battery_pct]
@@ -61,10 +68,11 @@ class FcuProcess:
         self._mode = ctx.Array("c", _MODE_LEN, lock=False)
         self._seq = ctx.Value("q", 0)
         self._port = ctx.Value("i", 0)
+        self._ground = ctx.Value("d", math.nan, lock=False)  # the floor under the vehicle, from the parent
         self._ready = ctx.Event()
         self._proc = ctx.Process(target=_child, name="sim_fcu", daemon=True,
                                  args=(config, self._values, self._mode, self._seq, self._port, self._ready,
-                                       os.getpid()))
+                                       os.getpid(), self._ground))
 
     def start(self, timeout: float = 30.0) -> FcuProcess:
         self._proc.start()
@@ -82,6 +90,10 @@ class FcuProcess:
 
     def alive(self) -> bool:
         return self._proc.is_alive()
+
+    def set_ground(self, z: float) -> None:
+        """The floor under the vehicle (map z), for the child's ground contact (:meth:`SimFcu.set_ground`)."""
+        self._ground.value = float(z)
 
     def snapshot(self) -> SimFcuSnapshot:
         """The child's newest true state and status (at most 1 / MIRROR_RATE_HZ old)."""

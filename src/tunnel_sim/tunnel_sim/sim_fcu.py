@@ -315,6 +315,11 @@ class SimFcu:
             assert self._snapshot is not None
             return self._snapshot
 
+    def set_ground(self, z: float) -> None:
+        """The floor under the vehicle (map z) from here on: the simulator's world knows it (a tunnel
+        that descends below the take-off point), the flight controller's own model only starts flat."""
+        self.dynamics.set_ground(float(z))
+
     def stream_rate(self, msg_id: int) -> float:
         """Current rate (Hz) of a stream, 0 when off."""
         interval = self._streams.get(msg_id, [0.0])[0]

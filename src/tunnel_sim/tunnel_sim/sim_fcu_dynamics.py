@@ -31,6 +31,8 @@ class Dynamics(Protocol):
     def step(self, attitude_setpoint_xyzw: Any, thrust_normalised_0_1: float, dt: float,
              yaw_rate_ff: float = 0.0) -> Any: ...
 
+    def set_ground(self, ground_z: float | None) -> None: ...
+
 
 @dataclass
 class BodyState:
@@ -68,6 +70,10 @@ class PointMassModel:
     @property
     def landed(self) -> bool:
         return self._state.landed
+
+    def set_ground(self, ground_z: float | None) -> None:
+        """Move the ground (the floor height under the vehicle in a simulated world)."""
+        self.ground_z = ground_z
 
     def step(self, attitude_setpoint_xyzw: Any, thrust_normalised_0_1: float, dt: float,
              yaw_rate_ff: float = 0.0) -> BodyState:

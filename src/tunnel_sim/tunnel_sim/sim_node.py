@@ -77,6 +77,7 @@ from tunnel_sim.sim_fcu import SIM_FCU_PARAMS, SimFcuConfig
 from tunnel_sim.worlds import load_world, save_world_ply
 
 FLOOR_LOOKUP_HEIGHT = 0.1  # m: the floor is looked for from this far above a (noisy) reported pose
+GROUND_PERIOD = 0.1  # s: the built-in flight controller's ground follows the world's floor this often
 
 
 @dataclass
@@ -179,6 +180,7 @@ class SimNode(Node):
         self.frames = 0
         self.log = GraphFlightLog()
         self.min_clearance = math.inf
+        self._next_ground = 0.0
         self.floor_z: float | None = None  # the last floor found under the vehicle (past an open end: kept)
         self.t0 = time.monotonic()
         self.writer = None
@@ -306,6 +308,11 @@ class SimNode(Node):
             return
         pos, vel, quat = state
         t = time.monotonic() - self.t0
+        if self.fcu is not None and t >= self._next_ground:
+            self._next_ground = t + GROUND_PERIOD
+            found = self.surface.floor_below(np.asarray(pos, dtype=float) + np.array([0.0, 0.0, FLOOR_LOOKUP_HEIGHT]))
+            if found is not None:  # a descending tunnel: its floor, not the take-off point's level
+                self.fcu.set_ground(found)
         clearance, judged = self._clearance(np.asarray(pos, dtype=float))
         self.true_pub.publish(self._map_pose(pos, quat))
         self.clear_pub.publish(Float64(data=clearance))
