@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_perception.junctions import RoutePolicy, angular_coverage, is_junction
+from tunnel_perception.junctions import PROBE_REACH, RoutePolicy, angular_coverage, is_junction
 from tunnel_perception.sections import extract_sections
 from tunnel_perception.sizing import SectionSizer, section_radius
 
@@ -184,3 +184,11 @@ def test_the_radius_is_measured_and_held_in_a_junction():
     held = SectionSizer({}, base, 5.0)
     held.update(sec.points, sec.labels, 5, 0.0, hold=True)
     assert held.radius is None and not held.settled
+
+
+def test_the_probe_sections_reach_past_the_gate():
+    route = RoutePolicy({"junction_gate": 2.2})
+    route.begin(np.eye(3), np.zeros(3), 0.0, 2.0)  # a 2 m tunnel radius: the gate is 4.4 m
+    reach = route.probe_range(1.75, 0.1)
+    assert reach == pytest.approx(math.hypot(1.85, PROBE_REACH * 4.4))
+    assert reach > math.hypot(1.85, 4.4) + 1.0  # a branch wall a metre beyond the gate is in them

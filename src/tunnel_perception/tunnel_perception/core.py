@@ -338,9 +338,11 @@ class PerceptionCore:
             W = self.map.cloud(R, t, self.sizer.query_range, heading=F, band=(-reach, self.sizer.query_range))
             geometry = self.sizer.geometry(W, F, self.p["epsilon"], self.p["min_section_points"],
                                            limit=self.p["map_radius"] - reach)
-            if select is not None:  # junctions are looked for at the configured near distances
+            if select is not None:  # junctions are looked for at the configured near distances, out past the gate
+                probe_range = max(geometry.max_range, self.route.probe_range(float(self.sizer.base[-1]),
+                                                                             self.p["epsilon"]))
                 self.route.observe(extract_sections(W, np.zeros(3), F, self.sizer.base, self.p["epsilon"],
-                                                    geometry.max_range))
+                                                    min(probe_range, self.sizer.query_range)))
             result = self.estimator.estimate_cloud(W, velocity, heading=heading, geometry=geometry, select=select)
         else:
             result = self.estimator.estimate_views([v for v, _, _ in views], velocity, heading=heading,

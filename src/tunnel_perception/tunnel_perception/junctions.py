@@ -46,6 +46,8 @@ from tunnel_perception.robust import angular_centroids
 from tunnel_perception.sections import Sections
 
 ROUTES = ("straight", "left", "right")
+#: The probe sections reach this many junction gates to the side of the vehicle.
+PROBE_REACH = 1.5
 UP = np.array([0.0, 0.0, 1.0])
 
 JUNCTION_PARAMS = ParamSet(
@@ -295,6 +297,12 @@ class RoutePolicy:
         if self.turn is None:
             return None
         return R.T @ self.turn[1]
+
+    def probe_range(self, farthest: float, epsilon: float) -> float:
+        """How far from the vehicle the probe sections (at distances up to ``farthest``) must reach:
+        :data:`PROBE_REACH` gates to the side, so that a branch's walls beyond the gate are in them
+        (the estimate's range, 2 radii to the side, ends barely past the gate)."""
+        return math.hypot(farthest + epsilon, PROBE_REACH * self.p["junction_gate"] * self._radius)
 
     def _lines(self) -> tuple[np.ndarray, np.ndarray, float]:
         """The reference line in base_link (the branch's during a turn) and the gate."""
