@@ -28,9 +28,9 @@ def node_param_sets() -> dict[str, ParamSet]:
 def world_overrides(world: str, config_dirs: tuple[Path, ...],
                     node_sets: dict[str, ParamSet] | None = None) -> list[str]:
     """``NODE.NAME=VALUE`` overrides for flying ``world`` with the graph (none for a built-in world)."""
-    from tunnel_sim.worlds import world_file_sidecar
+    from tunnel_sim.worlds import is_builtin, world_file_sidecar
 
-    if not Path(world).suffix:
+    if is_builtin(world):
         return []
     out = [f"sim_node.world_config_dirs={json.dumps([str(d) for d in config_dirs])}"]
     params: dict[str, Any] = dict(world_file_sidecar(world, config_dirs).get("params", {}))

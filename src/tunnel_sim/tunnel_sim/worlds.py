@@ -159,7 +159,7 @@ def load_world(spec: str, params: dict[str, Any] | None = None, start: Any = Non
     """A scenario name (a-g) or a world file; start/heading from arguments, else the sidecar
     ``<file>.json`` (or ``<stem>.json`` next to it or in ``config_dirs``)."""
     p = FILE_WORLD_PARAMS.validate(params or {}, allow_unknown=True)
-    if spec in SCENARIOS or spec in _lab_names() or not Path(spec).suffix:
+    if is_builtin(spec):
         world = builtin_world(spec, density=p["world_density"])
     else:
         world = _world_from_file(Path(spec), p, config_dirs)
@@ -174,6 +174,11 @@ def load_world(spec: str, params: dict[str, Any] | None = None, start: Any = Non
         raise InputError(f"world '{spec}' has no start pose: pass --start X Y Z --heading X Y Z "
                          f"or write a sidecar {Path(spec).with_suffix('.json').name} with 'start' and 'heading'")
     return world
+
+
+def is_builtin(spec: str) -> bool:
+    """A built-in world's name (a-g, lab1-lab3, a procedural world), not a file."""
+    return spec in SCENARIOS or spec in _lab_names() or not Path(spec).suffix
 
 
 def _lab_names() -> tuple[str, ...]:
@@ -193,7 +198,7 @@ def _vec3(v: Any, what: str) -> np.ndarray:
 def world_file_sidecar(spec: str, config_dirs: tuple[Path, ...] = ()) -> dict[str, Any]:
     """The sidecar of a world file (start, heading, axis, params; see :func:`load_world`), {} for a
     built-in world or a file without one."""
-    if spec in SCENARIOS or spec in _lab_names() or not Path(spec).suffix:
+    if is_builtin(spec):
         return {}
     return _sidecar(Path(spec), config_dirs)
 
