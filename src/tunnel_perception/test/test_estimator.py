@@ -18,9 +18,18 @@ from tunnel_perception.pipeline import (
     AxisEstimator,
     heading_from,
 )
-from tunnel_perception.robust import VALID, Candidate, step2_section_distances, step8_closest_two, step9_counter
+from tunnel_perception.robust import (
+    VALID,
+    Candidate,
+    path_samples,
+    search_clear_offset,
+    step2_section_distances,
+    step8_clear_path,
+    step8_closest_two,
+    step9_counter,
+)
 from tunnel_perception.simple import alpha_angle, simple_axis
-from tunnel_perception.voxel_cloud import voxel_downsample
+from tunnel_perception.voxel_cloud import StaticCloud, voxel_downsample
 
 
 def _pipe(radius: float = 1.2, length: float = 6.0, n: int = 40000, seed: int = 0) -> np.ndarray:
@@ -146,3 +155,43 @@ def test_simple_algorithm_equations_29_30_between_two_walls():
     np.testing.assert_allclose(out.g2, 0.5 * (out.gc + out.gd))
     assert abs(out.g1[1] + 0.2) < 0.1 and abs(out.g2[1] + 0.2) < 0.1  # on the mid-line y = -0.2
     assert out.g2[0] > out.g1[0]
+
+
+def _bars_across(x: float, heights: tuple[float, ...], radius: float = 0.1, half_length: float = 3.0) -> np.ndarray:
+    """Points on horizontal bars (pipes, ducts) across the path at x, along y, at the given heights."""
+    y, a = np.meshgrid(np.arange(-half_length, half_length, 0.03), np.linspace(0, 2 * math.pi, 16, endpoint=False))
+    bars = [np.stack([x + radius * np.cos(a).ravel(), y.ravel(), z + radius * np.sin(a).ravel()], axis=1)
+            for z in heights]
+    return np.vstack(bars)
+
+
+def _path_clearance(W: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray) -> float:
+    q = path_samples(c, g1, g2, 0.05)
+    return float(np.min(np.linalg.norm(q[:, None, :] - W[None, :, :], axis=2)))
+
+
+def test_a_path_between_two_bars_too_close_is_searched_around_them():
+    """A duct 0.3 m above and a pipe 0.3 m below the path: one push off the nearer one meets the other
+    (no path), the search finds one above or below both, and the path then keeps d_safe."""
+    W = _bars_across(1.5, (0.3, -0.3))
+    c, g1, g2 = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+    d_safe = 0.45
+    *_, clear = step8_clear_path(StaticCloud(W), c, g1, g2, d_safe, 0.1, 0.05, tries=1)
+    assert not clear
+    h1, h2, moved, clear = step8_clear_path(StaticCloud(W), c, g1, g2, d_safe, 0.1, 0.05, tries=1,
+                                             search_reach=1.0)
+    assert clear and moved
+    assert _path_clearance(W, c, h1, h2) > d_safe
+    assert np.allclose(h2 - h1, g2 - g1)  # shifted, the axis direction kept
+    assert abs(h1[2]) > 0.3 + 0.1 + d_safe - 0.05  # over or under both bars
+
+
+def test_the_search_takes_the_smallest_clear_shift_and_none_when_the_section_is_closed():
+    c, g1, g2 = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
+    one = _bars_across(1.5, (0.35,))  # a duct 0.35 m above the path: one ring (0.225 m) down clears it
+    shift = search_clear_offset(one, c, g1, g2, 0.45, 0.05, 1.0)
+    assert shift is not None and np.linalg.norm(shift) == pytest.approx(0.225)
+    assert _path_clearance(one, c, g1 + shift, g2 + shift) > 0.45
+    y, z = np.meshgrid(np.arange(-3, 3, 0.05), np.arange(-3, 3, 0.05))
+    face = np.stack([np.full(y.size, 1.5), y.ravel(), z.ravel()], axis=1)  # the tunnel ends ahead
+    assert search_clear_offset(face, c, g1, g2, 0.45, 0.05, 1.0) is None

@@ -3,7 +3,8 @@
 the block selection of steps 3-7 (:func:`block_boxes`, :func:`blocks_near_slabs`,
 :func:`blocks_near_balls`), the clearances of steps 5 and 7 (:func:`nearest_distances`) and
 step 6's neighbours and normals (:func:`knn_in_ball`, :func:`oriented_normals`,
-:func:`mean_normal_near`).
+:func:`mean_normal_near`), step 4's angular centroid (:func:`sector_mean`) and the part of W_s near
+step 8's path (:func:`near_segments`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
@@ -305,6 +306,76 @@ def nearest_distances(points, queries):
 
 
 @numba.njit(cache=True, nogil=True)
+def near_segments(points, starts, ends, radius):
+    """Which points ((N, 3) float64) lie within ``radius`` of any segment starts[j] - ends[j]
+    ((m, 3) float64): the part of W_s a path's clearance can depend on (step 8's path check)."""
+    n, m = points.shape[0], starts.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    r2 = radius * radius
+    for j in range(m):
+        a0, a1, a2 = starts[j, 0], starts[j, 1], starts[j, 2]
+        d0, d1, d2 = ends[j, 0] - a0, ends[j, 1] - a1, ends[j, 2] - a2
+        ll = max(d0 * d0 + d1 * d1 + d2 * d2, 1e-12)
+        for i in range(n):
+            if out[i]:
+                continue
+            e0, e1, e2 = points[i, 0] - a0, points[i, 1] - a1, points[i, 2] - a2
+            f = min(max((e0 * d0 + e1 * d1 + e2 * d2) / ll, 0.0), 1.0)
+            e0, e1, e2 = e0 - f * d0, e1 - f * d1, e2 - f * d2
+            if e0 * e0 + e1 * e1 + e2 * e2 <= r2:
+                out[i] = True
+    return out
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _diamond(x, y):
+    """A pseudo-angle of (x, y) in [0, 4), increasing with atan2(y, x) mod 2 pi (no trigonometry)."""
+    if y >= 0.0:
+        return y / (x + y) if x >= 0.0 else 1.0 - x / (y - x)
+    return 2.0 - y / (-x - y) if x < 0.0 else 3.0 + x / (x - y)
+
+
+@numba.njit(cache=True, nogil=True)
+def sector_mean(pts, centre, e1, e2, bins):
+    """Step 4's angular centroid, one round: the mean of the mean points of the non-empty angular
+    sectors (``bins`` equal sectors from angle -pi around the section's centre, in the plane e1, e2)
+    of the points ((n, 3) float64). Sectors by pseudo-angle against the sectors' bounds (the same
+    sectors as atan2's, a few times faster)."""
+    bounds = np.empty(bins + 1)
+    for k in range(bins + 1):
+        a = 2.0 * np.pi * k / bins  # sector k starts at -pi + a: the direction (-cos a, -sin a)
+        bounds[k] = _diamond(np.cos(a), np.sin(a)) if k < bins else 4.0
+    sums = np.zeros((bins, 3))
+    counts = np.zeros(bins)
+    for i in range(pts.shape[0]):
+        r0, r1, r2 = pts[i, 0] - centre[0], pts[i, 1] - centre[1], pts[i, 2] - centre[2]
+        u = r0 * e1[0] + r1 * e1[1] + r2 * e1[2]
+        v = r0 * e2[0] + r1 * e2[1] + r2 * e2[2]
+        if u == 0.0 and v == 0.0:
+            k = bins // 2  # atan2(0, 0) = 0
+        else:
+            d = _diamond(-u, -v)
+            k = min(int(d * 0.25 * bins), bins - 1)  # the pseudo-angle is within a sector or two of the angle
+            while k > 0 and bounds[k] > d:
+                k -= 1
+            while k < bins - 1 and bounds[k + 1] <= d:
+                k += 1
+        sums[k, 0] += pts[i, 0]
+        sums[k, 1] += pts[i, 1]
+        sums[k, 2] += pts[i, 2]
+        counts[k] += 1.0
+    out = np.zeros(3)
+    used = 0
+    for k in range(bins):
+        if counts[k] > 0:
+            out[0] += sums[k, 0] / counts[k]
+            out[1] += sums[k, 1] / counts[k]
+            out[2] += sums[k, 2] / counts[k]
+            used += 1
+    return out / max(used, 1)
+
+
+@numba.njit(cache=True, nogil=True)
 def oriented_normals(points, nb, viewpoint):
     """Step 6's surface normals: for each row of ``nb`` (indices of a neighbourhood in
     ``points``, (m, k)), the unit eigenvector of the smallest eigenvalue of the neighbourhood's
@@ -443,7 +514,8 @@ def new_table(cap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 _WARM: float | None = None
 #: Every kernel (for the test that none compiles after :func:`warm_up`).
 COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_balls, gather_columns, voxel_centroids,
-            nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs)
+            nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs, near_segments,
+            sector_mean)
 
 
 def compile_counts() -> tuple[int, int]:
@@ -498,6 +570,8 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     oriented_normals(cloud, nb, np.zeros(3))
     mean_normal_near(cloud, np.ascontiguousarray(cloud[1]), 3, 3, np.zeros(3))
     nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
+    near_segments(cloud, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
+    sector_mean(cloud, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36)
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)

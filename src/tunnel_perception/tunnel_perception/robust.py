@@ -13,6 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
+from tunnel_common.geometry import unit
+from tunnel_perception import kernels
 from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
 from tunnel_perception.sections import Sections, extract_sections
 
@@ -63,15 +65,6 @@ CENTROIDS = ("points", "angular")
 ANGULAR_BINS = 36
 
 
-def _sector_mean(pts: np.ndarray, centre: np.ndarray, e1: np.ndarray, e2: np.ndarray, bins: int) -> np.ndarray:
-    rel = pts - centre
-    sector = np.floor((np.arctan2(rel @ e2, rel @ e1) + np.pi) / (2 * np.pi) * bins).astype(np.int64) % bins
-    counts = np.bincount(sector, minlength=bins)
-    ok = counts > 0
-    means = np.stack([np.bincount(sector, weights=pts[:, k], minlength=bins) for k in range(3)], axis=1)
-    return (means[ok] / counts[ok, None]).mean(axis=0)
-
-
 def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: int = ANGULAR_BINS,
                       rounds: int = 3) -> np.ndarray:
     """(N, 3) per section the mean of the mean points of its non-empty angular sectors around the
@@ -84,12 +77,12 @@ def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: in
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(F, e1)
     for i in range(sections.counts.size):
-        pts = sections.points[sections.labels == i]
+        pts = np.ascontiguousarray(sections.points[sections.labels == i], dtype=np.float64)
         if len(pts) == 0:
             continue
         centre = pts.mean(axis=0)
         for _ in range(rounds):
-            centre = _sector_mean(pts, centre, e1, e2, bins)
+            centre = kernels.sector_mean(pts, centre, e1, e2, bins)
         out[i] = centre
     return out
 
@@ -181,28 +174,76 @@ def step8_closest_two(candidates: Sequence[Candidate], c: np.ndarray) -> tuple[C
     return None if second is None else (first, second)
 
 
-def path_samples(c: np.ndarray, g1: np.ndarray, g2: np.ndarray, spacing: float) -> np.ndarray:
+def path_samples(c: np.ndarray, g1: np.ndarray, g2: np.ndarray, spacing: float,
+                 lengths: tuple[float, float] | None = None) -> np.ndarray:
     """Points every ``spacing`` along the path the vehicle flies: from a third of the way to G1
-    (nearer, the vehicle's own clearance decides) to G1, then on to G2."""
+    (nearer, the vehicle's own clearance decides) to G1, then on to G2 (as many samples as for
+    legs of ``lengths`` when given: paths compared sample by sample)."""
     out = []
-    for a, b, start in ((c, g1, 1.0 / 3.0), (g1, g2, 0.0)):
-        n = max(2, int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1)
+    for leg, (a, b, start) in enumerate(((c, g1, 1.0 / 3.0), (g1, g2, 0.0))):
+        length = np.linalg.norm(b - a) if lengths is None else lengths[leg]
+        n = max(2, int(np.ceil(length / spacing)) + 1)
         f = np.linspace(start, 1.0, n)
         out.append(a[None, :] + f[:, None] * (b - a)[None, :])
     return np.vstack(out)
 
 
+#: Directions around the path that :func:`search_clear_offset` tries on each ring.
+SEARCH_DIRECTIONS = 12
+
+
+def _near_path(points: np.ndarray, knots: Sequence[np.ndarray], radius: float) -> np.ndarray:
+    """The points within ``radius`` of the polyline through ``knots``: all a path check reads."""
+    k = np.ascontiguousarray(np.array(knots, dtype=np.float64))
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    return pts[kernels.near_segments(pts, k[:-1], k[1:], radius)]
+
+
+def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
+                        spacing: float, reach: float) -> np.ndarray | None:
+    """The smallest shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
+    :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s; on the first ring
+    with clear paths, the one with the most clearance. None: no clear path within reach (clutter
+    across the whole section)."""
+    along = unit(g2 - c)
+    e1 = np.cross(along, np.array([0.0, 0.0, 1.0]))
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(along, np.array([1.0, 0.0, 0.0]))
+    e1 = unit(e1)
+    e2 = np.cross(along, e1)
+    near = _near_path(points, (c, g1, g2), reach + d_safe + spacing)  # a shift s moves the path by <= |s|
+    if not len(near):
+        return np.zeros(3)
+    a = 2.0 * np.pi * np.arange(SEARCH_DIRECTIONS) / SEARCH_DIRECTIONS
+    dirs = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
+    step = 0.5 * d_safe
+    for ring in range(1, int(np.floor(reach / step + 1e-9)) + 1):
+        shifts = ring * step * dirs
+        legs = (float(np.linalg.norm(g1 - c)) + ring * step, float(np.linalg.norm(g2 - g1)))
+        paths = [path_samples(c, g1 + s, g2 + s, spacing, legs) for s in shifts]
+        d = kernels.nearest_distances(near, np.ascontiguousarray(np.vstack(paths)))
+        worst = d.reshape(len(paths), -1).min(axis=1)
+        best = int(np.argmax(worst))
+        if worst[best] > d_safe:
+            return shifts[best]
+    return None
+
+
 def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
-                     push_margin: float, spacing: float, tries: int = 3) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+                     push_margin: float, spacing: float, tries: int = 3,
+                     search_reach: float = 0.0) -> tuple[np.ndarray, np.ndarray, bool, bool]:
     """After step 8, the path to G1 and G2 (not only the two points) keeps d_safe from every point of
     W_s: clutter beside the path (a machine at the wall, a block on the floor, a duct under the roof)
     moves the axis estimate sideways, perpendicular to the path, by d_safe - d + push_margin at the
-    worst sample, up to ``tries`` times. Returns (G1, G2, moved, clear)."""
+    worst sample, up to ``tries`` times. When these pushes end between two obstacles (a duct above,
+    a pipe below), :func:`search_clear_offset` looks for a clear path up to ``search_reach`` around
+    the estimate. Returns (G1, G2, moved, clear)."""
+    g1_0, g2_0 = g1, g2
     moved = False
     for _ in range(tries + 1):
         samples = path_samples(c, g1, g2, spacing)
         cloud.add_balls(samples, d_safe)
-        index = BruteForceIndex(cloud.points)
+        index = BruteForceIndex(_near_path(cloud.points, (samples[0], g1, g2), d_safe + spacing))
         if not len(index):
             return g1, g2, moved, True
         d = index.clearance(samples)
@@ -219,6 +260,12 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
             return g1, g2, moved, False
         shift = away / norm * (d_safe - float(d[worst]) + push_margin)
         g1, g2, moved = g1 + shift, g2 + shift, True
+    if search_reach > 0.0:
+        reach = search_reach + d_safe + spacing
+        cloud.add_balls(path_samples(c, g1_0, g2_0, max(spacing, 0.5 * reach)), 1.5 * reach)
+        offset = search_clear_offset(cloud.points, c, g1_0, g2_0, d_safe, spacing, search_reach)
+        if offset is not None:
+            return g1_0 + offset, g2_0 + offset, True, True
     return g1, g2, moved, False
 
 
@@ -283,7 +330,8 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     adjusted = ADJUSTED in (a.status, b.status)
     if p["path_clearance"]:
         g1, g2, moved, clear = step8_clear_path(cloud, c, g1, g2, p["d_safe"], p["push_margin"],
-                                                max(p["voxel_size"], 0.05))
+                                                max(p["voxel_size"], 0.05),
+                                                search_reach=float(p.get("path_search_reach", 0.0)))
         if not clear:  # no clear path to the axis estimate: this cycle has none
             return RobustOutcome(candidates, sections, None, None, False, path_blocked=True)
         adjusted = adjusted or moved
