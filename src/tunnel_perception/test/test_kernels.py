@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -267,3 +269,51 @@ def test_block_boxes_and_slab_selection_against_numpy():
     want &= ~taken
     assert not want[0] and want.sum() > 10
     np.testing.assert_array_equal(sel, want)
+
+
+def _atan2_sectors(pts, centre, e1, e2, bins):
+    rel = pts - centre
+    return np.floor((np.arctan2(rel @ e2, rel @ e1) + np.pi) / (2 * np.pi) * bins).astype(np.int64) % bins
+
+
+@pytest.mark.parametrize("bins", [12, 36, 72])
+def test_sector_kernels_bin_by_angle_exactly_as_atan2(bins):
+    """sector_mean and largest_empty_run use a pseudo-angle; their sectors are atan2's (points on a
+    sector's bound may fall on either side by rounding, in both)."""
+    rng = np.random.default_rng(bins)
+    e1, e2 = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    centre = np.array([1.0, 0.3, -0.2])
+    for n in (1, 7, 500):
+        pts = centre + rng.normal(size=(n, 3)) * [0.1, 1.0, 2.0]
+        # points just either side of every sector's bound
+        a = np.concatenate([np.linspace(-np.pi, np.pi, bins + 1)[:-1] + side for side in (-1e-9, 1e-9)])
+        edge = centre + np.stack([np.zeros(a.size), np.cos(a), np.sin(a)], axis=1) * 1.3
+        pts = np.ascontiguousarray(np.vstack([pts, edge]))
+        sector = _atan2_sectors(pts, centre, e1, e2, bins)
+        counts = np.bincount(sector, minlength=bins)
+        means = np.stack([np.bincount(sector, weights=pts[:, k], minlength=bins) for k in range(3)], axis=1)
+        want = (means[counts > 0] / counts[counts > 0, None]).mean(axis=0)
+        assert np.allclose(kernels.sector_mean(pts, centre, e1, e2, bins), want, atol=1e-9)
+        filled = np.concatenate([counts > 0] * 2)
+        runs = [len(r) for r in "".join("x" if f else "." for f in filled).split("x")]
+        assert kernels.largest_empty_run(pts, centre, e1, e2, bins) == min(max(runs), bins)
+
+
+def test_largest_empty_run_of_a_half_ring_and_of_nothing():
+    a = np.linspace(0.01, np.pi - 0.01, 200)  # the upper half only
+    ring = np.ascontiguousarray(np.stack([np.zeros_like(a), np.cos(a), np.sin(a)], axis=1))
+    e1, e2 = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    assert kernels.largest_empty_run(ring, np.zeros(3), e1, e2, 72) == 36
+    assert kernels.largest_empty_run(np.zeros((0, 3)), np.zeros(3), e1, e2, 72) == 72
+
+
+def test_near_segments_against_numpy():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-2, 2, size=(2000, 3))
+    knots = np.array([[0.0, 0, 0], [1.0, 0.5, 0], [1.5, -0.5, 0.3]])
+    want = np.zeros(len(pts), dtype=bool)
+    for a, b in itertools.pairwise(knots):
+        f = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+        want |= np.linalg.norm(pts - a - f[:, None] * (b - a), axis=1) <= 0.4
+    got = kernels.near_segments(pts, np.ascontiguousarray(knots[:-1]), np.ascontiguousarray(knots[1:]), 0.4)
+    assert np.array_equal(got, want) and want.any() and not want.all()

@@ -42,6 +42,7 @@ import numpy as np
 
 from tunnel_common.geometry import angle_between, unit
 from tunnel_common.params import Param, ParamSet
+from tunnel_perception import kernels
 from tunnel_perception.robust import angular_centroids
 from tunnel_perception.sections import Sections
 
@@ -148,14 +149,19 @@ def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np
     return point + (float(np.dot(origin - point, normal)) / denom) * direction
 
 
+def _across(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Axes across the line: e1 level (or across it and x when the line is near vertical), e2."""
+    direction = np.asarray(direction, dtype=float)
+    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
+        np.cross(direction, [1.0, 0.0, 0.0]))
+    return e1, np.cross(direction, e1)
+
+
 def angles_around(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Angle (radians, -pi..pi) of each point around the line (point, direction), from an axis
     across the line and level (or across it and x when the line is near vertical)."""
     rel = np.asarray(points, dtype=float) - point
-    rel = rel - np.outer(rel @ direction, direction)
-    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
-        np.cross(direction, [1.0, 0.0, 0.0]))
-    e2 = np.cross(direction, e1)
+    e1, e2 = _across(direction)
     return np.arctan2(rel @ e2, rel @ e1)
 
 
@@ -174,19 +180,13 @@ def angular_coverage(points: np.ndarray, point: np.ndarray, direction: np.ndarra
 def largest_gap(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bins: int = 72) -> float:
     """The widest empty angle (radians) around the line (point, direction) among the points, in
     steps of 2 pi / bins: 0 for a tunnel's walls seen all round, ~pi/2 where a branch leaves or
-    the roof was never seen, 2 pi without points."""
+    the roof was never seen, 2 pi without points (compiled: :func:`kernels.largest_empty_run`)."""
     if len(points) == 0:
         return 2 * math.pi
-    a = angles_around(points, point, direction)
-    filled = np.zeros(bins, dtype=bool)
-    filled[np.floor((a + math.pi) / (2 * math.pi) * bins).astype(int) % bins] = True
-    if filled.all():
-        return 0.0
-    run, best = 0, 0
-    for f in np.concatenate([filled, filled]):  # circular: twice round
-        run = 0 if f else run + 1
-        best = max(best, run)
-    return min(best, bins) * 2 * math.pi / bins
+    e1, e2 = _across(direction)
+    run = kernels.largest_empty_run(np.ascontiguousarray(points, dtype=np.float64),
+                                    np.asarray(point, dtype=np.float64).reshape(3), e1, e2, bins)
+    return run * 2 * math.pi / bins
 
 
 # --- the route policy of the real stack -------------------------------------------------------

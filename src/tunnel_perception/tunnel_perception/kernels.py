@@ -3,7 +3,8 @@
 the block selection of steps 3-7 (:func:`block_boxes`, :func:`blocks_near_slabs`,
 :func:`blocks_near_balls`), the clearances of steps 5 and 7 (:func:`nearest_distances`) and
 step 6's neighbours and normals (:func:`knn_in_ball`, :func:`oriented_normals`,
-:func:`mean_normal_near`), step 4's angular centroid (:func:`sector_mean`) and the part of W_s near
+:func:`mean_normal_near`), step 4's angular centroid (:func:`sector_mean`), the empty angles around a section
+(:func:`largest_empty_run`) and the part of W_s near
 step 8's path (:func:`near_segments`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
@@ -336,30 +337,43 @@ def _diamond(x, y):
 
 
 @numba.njit(cache=True, nogil=True)
+def _sector_bounds(bins):
+    """The pseudo-angles (:func:`_diamond` of the direction opposite) where the ``bins`` equal sectors
+    from angle -pi begin, and 4 at the end."""
+    bounds = np.empty(bins + 1)
+    for k in range(bins):
+        a = 2.0 * np.pi * k / bins  # sector k starts at -pi + a: the direction (-cos a, -sin a)
+        bounds[k] = _diamond(np.cos(a), np.sin(a))
+    bounds[bins] = 4.0
+    return bounds
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sector(u, v, bounds, bins):
+    """floor((atan2(v, u) + pi) / (2 pi) * bins) mod bins, by pseudo-angle (a few times faster; a point
+    on a sector's bound may fall on its other side by rounding, as with atan2)."""
+    if u == 0.0 and v == 0.0:
+        return bins // 2  # atan2(0, 0) = 0
+    d = _diamond(-u, -v)
+    k = min(int(d * 0.25 * bins), bins - 1)  # the pseudo-angle is within a sector or two of the angle
+    while k > 0 and bounds[k] > d:
+        k -= 1
+    while k < bins - 1 and bounds[k + 1] <= d:
+        k += 1
+    return k
+
+
+@numba.njit(cache=True, nogil=True)
 def sector_mean(pts, centre, e1, e2, bins):
     """Step 4's angular centroid, one round: the mean of the mean points of the non-empty angular
     sectors (``bins`` equal sectors from angle -pi around the section's centre, in the plane e1, e2)
-    of the points ((n, 3) float64). Sectors by pseudo-angle against the sectors' bounds (the same
-    sectors as atan2's, a few times faster)."""
-    bounds = np.empty(bins + 1)
-    for k in range(bins + 1):
-        a = 2.0 * np.pi * k / bins  # sector k starts at -pi + a: the direction (-cos a, -sin a)
-        bounds[k] = _diamond(np.cos(a), np.sin(a)) if k < bins else 4.0
+    of the points ((n, 3) float64)."""
+    bounds = _sector_bounds(bins)
     sums = np.zeros((bins, 3))
     counts = np.zeros(bins)
     for i in range(pts.shape[0]):
         r0, r1, r2 = pts[i, 0] - centre[0], pts[i, 1] - centre[1], pts[i, 2] - centre[2]
-        u = r0 * e1[0] + r1 * e1[1] + r2 * e1[2]
-        v = r0 * e2[0] + r1 * e2[1] + r2 * e2[2]
-        if u == 0.0 and v == 0.0:
-            k = bins // 2  # atan2(0, 0) = 0
-        else:
-            d = _diamond(-u, -v)
-            k = min(int(d * 0.25 * bins), bins - 1)  # the pseudo-angle is within a sector or two of the angle
-            while k > 0 and bounds[k] > d:
-                k -= 1
-            while k < bins - 1 and bounds[k + 1] <= d:
-                k += 1
+        k = _sector(r0 * e1[0] + r1 * e1[1] + r2 * e1[2], r0 * e2[0] + r1 * e2[1] + r2 * e2[2], bounds, bins)
         sums[k, 0] += pts[i, 0]
         sums[k, 1] += pts[i, 1]
         sums[k, 2] += pts[i, 2]
@@ -373,6 +387,26 @@ def sector_mean(pts, centre, e1, e2, bins):
             out[2] += sums[k, 2] / counts[k]
             used += 1
     return out / max(used, 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def largest_empty_run(pts, point, e1, e2, bins):
+    """The most consecutive empty sectors (circularly; ``bins`` equal sectors from angle -pi in the
+    plane e1, e2 around ``point``) among the points ((n, 3) float64): bins when there are none."""
+    bounds = _sector_bounds(bins)
+    filled = np.zeros(bins, dtype=np.bool_)
+    for i in range(pts.shape[0]):
+        r0, r1, r2 = pts[i, 0] - point[0], pts[i, 1] - point[1], pts[i, 2] - point[2]
+        filled[_sector(r0 * e1[0] + r1 * e1[1] + r2 * e1[2], r0 * e2[0] + r1 * e2[1] + r2 * e2[2], bounds,
+                       bins)] = True
+    run = best = 0
+    for j in range(2 * bins):  # circular: twice round
+        if filled[j % bins]:
+            run = 0
+        else:
+            run += 1
+            best = max(best, run)
+    return min(best, bins)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -515,7 +549,7 @@ _WARM: float | None = None
 #: Every kernel (for the test that none compiles after :func:`warm_up`).
 COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_balls, gather_columns, voxel_centroids,
             nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs, near_segments,
-            sector_mean)
+            sector_mean, largest_empty_run)
 
 
 def compile_counts() -> tuple[int, int]:
@@ -572,6 +606,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
     near_segments(cloud, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
     sector_mean(cloud, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36)
+    largest_empty_run(cloud, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)

@@ -103,6 +103,8 @@ PERCEPTION_PARAMS = ParamSet(
               "unevenly they were sampled)", choices=CENTROIDS),
         Param("path_clearance", True, "the path to G1 and G2, not only the two points, keeps d_safe from W_s: "
               "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
+        Param("path_lookahead", 0.5, "path_clearance: the path is checked to G1 and this far on toward G2 (each "
+              "cycle checks again; a goal far ahead behind a bend is no obstacle yet)", "m", greater_than=0.0),
         Param("path_search_reach", 1.0, "path_clearance: when pushing the estimate off clutter fails, a clear path "
               "is searched up to this far around it (rings d_safe/2 apart; 0: no search)", "m", at_least=0.0),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "

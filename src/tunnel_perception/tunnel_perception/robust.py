@@ -230,43 +230,44 @@ def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: n
 
 
 def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
-                     push_margin: float, spacing: float, tries: int = 3,
-                     search_reach: float = 0.0) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-    """After step 8, the path to G1 and G2 (not only the two points) keeps d_safe from every point of
-    W_s: clutter beside the path (a machine at the wall, a block on the floor, a duct under the roof)
-    moves the axis estimate sideways, perpendicular to the path, by d_safe - d + push_margin at the
-    worst sample, up to ``tries`` times. When these pushes end between two obstacles (a duct above,
-    a pipe below), :func:`search_clear_offset` looks for a clear path up to ``search_reach`` around
-    the estimate. Returns (G1, G2, moved, clear)."""
-    g1_0, g2_0 = g1, g2
-    moved = False
+                     push_margin: float, spacing: float, tries: int = 3, search_reach: float = 0.0,
+                     lookahead: float = np.inf) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """After step 8, the path to G1 and on toward G2 (not only the two points; ``lookahead`` metres
+    past G1 at most: every cycle checks again) keeps d_safe from every point of W_s: clutter beside
+    the path (a machine at the wall, a block on the floor, a duct under the roof) moves the axis
+    estimate sideways, perpendicular to the path, by d_safe - d + push_margin at the worst sample,
+    up to ``tries`` times. When these pushes end between two obstacles (a duct above, a pipe below),
+    :func:`search_clear_offset` looks for a clear path up to ``search_reach`` around the estimate.
+    Returns (G1, G2, moved, clear): G1 and G2 moved alike."""
+    leg = float(np.linalg.norm(g2 - g1))
+    end = g1 + (g2 - g1) * min(1.0, lookahead / leg) if leg > 0 else g2  # the checked part of the leg to G2
+    shift = np.zeros(3)
     for _ in range(tries + 1):
-        samples = path_samples(c, g1, g2, spacing)
+        a, b = g1 + shift, end + shift
+        samples = path_samples(c, a, b, spacing)
         cloud.add_balls(samples, d_safe)
-        index = BruteForceIndex(_near_path(cloud.points, (samples[0], g1, g2), d_safe + spacing))
+        index = BruteForceIndex(_near_path(cloud.points, (samples[0], a, b), d_safe + spacing))
         if not len(index):
-            return g1, g2, moved, True
+            return g1 + shift, g2 + shift, bool(np.any(shift)), True
         d = index.clearance(samples)
         worst = int(np.argmin(d))
         if d[worst] > d_safe:
-            return g1, g2, moved, True
+            return g1 + shift, g2 + shift, bool(np.any(shift)), True
         _, nearest = index.nearest(samples[worst], 1)
         away = samples[worst] - index.points[nearest[0]]
-        along = g2 - c
-        along = along / max(float(np.linalg.norm(along)), 1e-9)
+        along = unit(b - c)
         away = away - float(np.dot(away, along)) * along
         norm = float(np.linalg.norm(away))
         if norm < 1e-9:
-            return g1, g2, moved, False
-        shift = away / norm * (d_safe - float(d[worst]) + push_margin)
-        g1, g2, moved = g1 + shift, g2 + shift, True
+            break
+        shift = shift + away / norm * (d_safe - float(d[worst]) + push_margin)
     if search_reach > 0.0:
         reach = search_reach + d_safe + spacing
-        cloud.add_balls(path_samples(c, g1_0, g2_0, max(spacing, 0.5 * reach)), 1.5 * reach)
-        offset = search_clear_offset(cloud.points, c, g1_0, g2_0, d_safe, spacing, search_reach)
+        cloud.add_balls(path_samples(c, g1, end, max(spacing, 0.5 * reach)), 1.5 * reach)
+        offset = search_clear_offset(cloud.points, c, g1, end, d_safe, spacing, search_reach)
         if offset is not None:
-            return g1_0 + offset, g2_0 + offset, True, True
-    return g1, g2, moved, False
+            return g1 + offset, g2 + offset, True, True
+    return g1 + shift, g2 + shift, bool(np.any(shift)), False
 
 
 def step9_counter(counter: int, n_valid: int, k: int) -> tuple[int, bool]:
@@ -331,7 +332,8 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     if p["path_clearance"]:
         g1, g2, moved, clear = step8_clear_path(cloud, c, g1, g2, p["d_safe"], p["push_margin"],
                                                 max(p["voxel_size"], 0.05),
-                                                search_reach=float(p.get("path_search_reach", 0.0)))
+                                                search_reach=float(p.get("path_search_reach", 0.0)),
+                                                lookahead=float(p.get("path_lookahead", np.inf)))
         if not clear:  # no clear path to the axis estimate: this cycle has none
             return RobustOutcome(candidates, sections, None, None, False, path_blocked=True)
         adjusted = adjusted or moved

@@ -146,18 +146,26 @@ class SectionSizer:
             sec = extract_sections(W, np.zeros(3), F, ladder, epsilon, p["sizing_range_max"])
             line = np.zeros(3)
             gap = math.radians(p["sizing_max_gap"])
-            whole = np.array([sec.counts[i] >= min_points and largest_gap(sec.section(i), line, F) <= gap + 1e-9
-                              for i in range(ladder.size)])
-            candidates = np.flatnonzero(whole)
-            for i in candidates:
+            known: dict[int, bool] = {}
+
+            def whole(i: int) -> bool:  # looked at only when needed: in flight D_1 is the first rung
+                if i not in known:
+                    known[i] = bool(sec.counts[i] >= min_points and largest_gap(sec.section(i), line, F) <= gap + 1e-9)
+                return known[i]
+
+            nearest = None
+            for i in range(ladder.size):
+                if not whole(i):
+                    continue
+                nearest = i if nearest is None else nearest
                 # every section whole: D_1 here, D_N at its spacing (compressed to stay within reach)
                 last = min(ladder[i] + span, far)
-                if np.all(whole[(ladder >= ladder[i] - 1e-9) & (ladder <= last + 1e-9)]):
+                if all(whole(j) for j in np.flatnonzero((ladder >= ladder[i] - 1e-9) & (ladder <= last + 1e-9))):
                     target = float(ladder[i])
                     break
             else:
-                if candidates.size:  # no whole set: at least the nearest section whole
-                    target = float(ladder[candidates[0]])
+                if nearest is not None:  # no whole set: at least the nearest section whole
+                    target = float(ladder[nearest])
         # out at once (never an incomplete section), back in one step a cycle (no jumps of the goal)
         self.d1 = target if target >= self.d1 else max(target, self.d1 - p["sizing_step"])
         scale = 1.0 if span <= 0 else min(1.0, max(far - self.d1, 0.0) / span)
