@@ -24,6 +24,7 @@
   <!-- numba (JIT kernels of step 1): the rosdep key resolves on Debian (and Ubuntu focal);
        TunnelNav installs it with pip from requirements.lock (make setup, docker/Dockerfile). -->
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
 
   <exec_depend>tunnel_common</exec_depend>
 

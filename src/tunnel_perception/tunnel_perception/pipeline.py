@@ -105,8 +105,9 @@ PERCEPTION_PARAMS = ParamSet(
               "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
         Param("path_lookahead", 0.5, "path_clearance: the path is checked to G1 and this far on toward G2 (each "
               "cycle checks again; a goal far ahead behind a bend is no obstacle yet)", "m", greater_than=0.0),
-        Param("path_search_reach", 1.0, "path_clearance: when pushing the estimate off clutter fails, a clear path "
-              "is searched up to this far around it (rings d_safe/2 apart; 0: no search)", "m", at_least=0.0),
+        Param("path_search_reach", 1.0, "path_clearance: a clear path is searched up to this many tunnel radii "
+              "around the estimate (1 m before the radius is measured; rings d_safe/2 apart; 0: no search) when "
+              "pushing it off clutter fails, or clutter blocks the path to G2", at_least=0.0),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
               "(0 = auto from sample_columns, 1 = every pixel)", at_least=0),
         Param("sample_columns", 160, "simple, auto pixel_stride: about this many lattice columns per image",
@@ -254,7 +255,8 @@ class AxisEstimator:
         if geometry is None:
             return self.p
         D = [float(x) for x in geometry.distances]
-        return {**self.p, "distances": D, "d1": D[0], "d2": D[-1], "max_range": float(geometry.max_range)}
+        return {**self.p, "distances": D, "d1": D[0], "d2": D[-1], "max_range": float(geometry.max_range),
+                "tunnel_radius": geometry.radius}
 
     def estimate_downsampled(self, W: np.ndarray, F: np.ndarray, normals: NormalsFn | None = None) -> AxisResult:
         """Steps 2-9 on an already downsampled cloud W_s (the reference pipeline's entry).

@@ -7,11 +7,13 @@ along the unit heading ``F`` (eq. 7).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from tunnel_common.geometry import unit
 from tunnel_perception import kernels
@@ -199,48 +201,47 @@ def _near_path(points: np.ndarray, knots: Sequence[np.ndarray], radius: float) -
     return pts[kernels.near_segments(pts, k[:-1], k[1:], radius)]
 
 
+def _frame_across(along: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    e1 = np.cross(along, np.array([0.0, 0.0, 1.0]))
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.cross(along, np.array([1.0, 0.0, 0.0]))
+    e1 = unit(e1)
+    return e1, np.cross(along, e1)
+
+
 def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
                         spacing: float, reach: float) -> np.ndarray | None:
     """The smallest shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
     :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s; on the first ring
     with clear paths, the one with the most clearance. None: no clear path within reach (clutter
     across the whole section)."""
-    along = unit(g2 - c)
-    e1 = np.cross(along, np.array([0.0, 0.0, 1.0]))
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(along, np.array([1.0, 0.0, 0.0]))
-    e1 = unit(e1)
-    e2 = np.cross(along, e1)
+    e1, e2 = _frame_across(unit(g2 - c))
+    # samples d_safe / 3 apart, each clear by sqrt(d_safe^2 + (spacing / 2)^2): clear in between too
+    spacing = max(spacing, d_safe / 3.0)
+    need = math.hypot(d_safe, 0.5 * spacing)
     near = _near_path(points, (c, g1, g2), reach + d_safe + spacing)  # a shift s moves the path by <= |s|
     if not len(near):
         return np.zeros(3)
+    tree = cKDTree(near)
     a = 2.0 * np.pi * np.arange(SEARCH_DIRECTIONS) / SEARCH_DIRECTIONS
     dirs = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
     step = 0.5 * d_safe
     for ring in range(1, int(np.floor(reach / step + 1e-9)) + 1):
         shifts = ring * step * dirs
         legs = (float(np.linalg.norm(g1 - c)) + ring * step, float(np.linalg.norm(g2 - g1)))
-        paths = [path_samples(c, g1 + s, g2 + s, spacing, legs) for s in shifts]
-        d = kernels.nearest_distances(near, np.ascontiguousarray(np.vstack(paths)))
-        worst = d.reshape(len(paths), -1).min(axis=1)
+        paths = np.stack([path_samples(c, g1 + s, g2 + s, spacing, legs) for s in shifts])
+        d, _ = tree.query(paths.reshape(-1, 3), distance_upper_bound=2.0 * d_safe)
+        worst = d.reshape(len(shifts), -1).min(axis=1)
         best = int(np.argmax(worst))
-        if worst[best] > d_safe:
+        if worst[best] > need:
             return shifts[best]
     return None
 
 
-def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
-                     push_margin: float, spacing: float, tries: int = 3, search_reach: float = 0.0,
-                     lookahead: float = np.inf) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-    """After step 8, the path to G1 and on toward G2 (not only the two points; ``lookahead`` metres
-    past G1 at most: every cycle checks again) keeps d_safe from every point of W_s: clutter beside
-    the path (a machine at the wall, a block on the floor, a duct under the roof) moves the axis
-    estimate sideways, perpendicular to the path, by d_safe - d + push_margin at the worst sample,
-    up to ``tries`` times. When these pushes end between two obstacles (a duct above, a pipe below),
-    :func:`search_clear_offset` looks for a clear path up to ``search_reach`` around the estimate.
-    Returns (G1, G2, moved, clear): G1 and G2 moved alike."""
-    leg = float(np.linalg.norm(g2 - g1))
-    end = g1 + (g2 - g1) * min(1.0, lookahead / leg) if leg > 0 else g2  # the checked part of the leg to G2
+def _pushed_clear(cloud: WsSource, c: np.ndarray, g1: np.ndarray, end: np.ndarray, d_safe: float,
+                  push_margin: float, spacing: float, tries: int) -> tuple[np.ndarray, bool]:
+    """The shift (pushes off the nearest point of W_s at the worst sample, perpendicular to the path,
+    up to ``tries``) after which the path to G1 and on to ``end`` keeps d_safe; and whether it does."""
     shift = np.zeros(3)
     for _ in range(tries + 1):
         a, b = g1 + shift, end + shift
@@ -248,11 +249,11 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
         cloud.add_balls(samples, d_safe)
         index = BruteForceIndex(_near_path(cloud.points, (samples[0], a, b), d_safe + spacing))
         if not len(index):
-            return g1 + shift, g2 + shift, bool(np.any(shift)), True
+            return shift, True
         d = index.clearance(samples)
         worst = int(np.argmin(d))
         if d[worst] > d_safe:
-            return g1 + shift, g2 + shift, bool(np.any(shift)), True
+            return shift, True
         _, nearest = index.nearest(samples[worst], 1)
         away = samples[worst] - index.points[nearest[0]]
         along = unit(b - c)
@@ -261,13 +262,46 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
         if norm < 1e-9:
             break
         shift = shift + away / norm * (d_safe - float(d[worst]) + push_margin)
-    if search_reach > 0.0:
-        reach = search_reach + d_safe + spacing
-        cloud.add_balls(path_samples(c, g1, end, max(spacing, 0.5 * reach)), 1.5 * reach)
-        offset = search_clear_offset(cloud.points, c, g1, end, d_safe, spacing, search_reach)
-        if offset is not None:
-            return g1 + offset, g2 + offset, True, True
-    return g1 + shift, g2 + shift, bool(np.any(shift)), False
+    return shift, False
+
+
+def _searched(cloud: WsSource, c: np.ndarray, g1: np.ndarray, end: np.ndarray, d_safe: float, spacing: float,
+              reach: float) -> np.ndarray | None:
+    span = reach + d_safe + spacing
+    cloud.add_balls(path_samples(c, g1, end, max(spacing, 0.5 * span)), 1.5 * span)
+    return search_clear_offset(cloud.points, c, g1, end, d_safe, spacing, reach)
+
+
+def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
+                     push_margin: float, spacing: float, tries: int = 3, search_reach: float = 0.0,
+                     lookahead: float = np.inf) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """After step 8, the path the vehicle flies keeps d_safe from every point of W_s: clutter beside it
+    (a machine at the wall, a block on the floor, a duct under the roof) moves G1 and G2 alike,
+    perpendicular to the path. Returns (G1, G2, moved, clear).
+
+    - The near path, to G1 and ``lookahead`` metres on toward G2 (every cycle checks again), must be
+      clear: pushes off the nearest point at the worst sample (d_safe - d + push_margin, up to
+      ``tries``), then, when they end between two obstacles, :func:`search_clear_offset` up to
+      ``search_reach`` around the estimate; else the cycle has no estimate.
+    - The whole path, on to G2, should be: clutter across the axis farther ahead is passed by the
+      nearest clear shift within ``search_reach`` while there is room to go round (a near path
+      that is clear is kept when there is none)."""
+    leg = float(np.linalg.norm(g2 - g1))
+    truncated = leg > lookahead
+    end = g1 + (g2 - g1) * (lookahead / leg) if truncated else g2
+    shift, clear = _pushed_clear(cloud, c, g1, end, d_safe, push_margin, spacing, tries)
+    if not clear:
+        offset = _searched(cloud, c, g1, end, d_safe, spacing, search_reach) if search_reach > 0 else None
+        if offset is None:
+            return g1 + shift, g2 + shift, bool(np.any(shift)), False
+        shift = offset
+    if search_reach > 0 and truncated:
+        _, far_clear = _pushed_clear(cloud, c, g1 + shift, g2 + shift, d_safe, push_margin, spacing, 0)
+        if not far_clear:
+            offset = _searched(cloud, c, g1, g2, d_safe, spacing, search_reach)
+            if offset is not None:
+                shift = offset
+    return g1 + shift, g2 + shift, bool(np.any(shift)), True
 
 
 def step9_counter(counter: int, n_valid: int, k: int) -> tuple[int, bool]:
@@ -332,7 +366,8 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     if p["path_clearance"]:
         g1, g2, moved, clear = step8_clear_path(cloud, c, g1, g2, p["d_safe"], p["push_margin"],
                                                 max(p["voxel_size"], 0.05),
-                                                search_reach=float(p.get("path_search_reach", 0.0)),
+                                                search_reach=float(p.get("path_search_reach", 0.0))
+                                                * float(p.get("tunnel_radius") or 1.0),
                                                 lookahead=float(p.get("path_lookahead", np.inf)))
         if not clear:  # no clear path to the axis estimate: this cycle has none
             return RobustOutcome(candidates, sections, None, None, False, path_blocked=True)
