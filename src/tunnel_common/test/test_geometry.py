@@ -70,3 +70,10 @@ def test_rotation_from_spec():
 def test_unit_rejects_zero():
     with pytest.raises(ValueError):
         g.unit([0, 0, 0])
+
+
+def test_cross_is_numpys():
+    rng = np.random.default_rng(5)
+    for a, b in rng.normal(size=(20, 2, 3)):
+        assert np.allclose(g.cross(a, b), np.cross(a, b))
+    assert np.array_equal(g.cross([1, 0, 0], (0, 1, 0)), [0.0, 0.0, 1.0])

@@ -25,11 +25,18 @@ def unit(v: ArrayLike) -> np.ndarray:
     return v / n
 
 
+def cross(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """a x b of two 3-vectors (numpy.cross's axis handling costs ~20 us a call, ten times this)."""
+    a0, a1, a2 = (float(x) for x in a)
+    b0, b1, b2 = (float(x) for x in b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def angle_between(a: ArrayLike, b: ArrayLike) -> float:
     """Angle in radians between two non-zero vectors, robust near 0 and pi."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
-    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b)))
+    return math.atan2(float(np.linalg.norm(cross(a, b))), float(np.dot(a, b)))
 
 
 def rotate_toward(a: ArrayLike, b: ArrayLike, angle: float) -> np.ndarray:

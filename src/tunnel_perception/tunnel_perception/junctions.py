@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_common.geometry import angle_between, unit
+from tunnel_common.geometry import angle_between, cross, unit
 from tunnel_common.params import Param, ParamSet
 from tunnel_perception import kernels
 from tunnel_perception.robust import angular_centroids
@@ -152,9 +152,9 @@ def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np
 def _across(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Axes across the line: e1 level (or across it and x when the line is near vertical), e2."""
     direction = np.asarray(direction, dtype=float)
-    e1 = unit(np.cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
-        np.cross(direction, [1.0, 0.0, 0.0]))
-    return e1, np.cross(direction, e1)
+    e1 = unit(cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
+        cross(direction, [1.0, 0.0, 0.0]))
+    return e1, cross(direction, e1)
 
 
 def angles_around(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -411,7 +411,7 @@ class RoutePolicy:
         if not np.any(wide):
             return
         pts, labels = sec.points[wide], sec.labels[wide]
-        left = unit(np.cross(R.T @ UP, direction))
+        left = unit(cross(R.T @ UP, direction))
         side = (pts - point) @ left
         for name, sel in (("left", side > 0), ("right", side < 0)):
             n = int(np.count_nonzero(sel))

@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tunnel_common.geometry import unit
+from tunnel_common.geometry import cross, unit
 from tunnel_perception import kernels
 from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
 from tunnel_perception.sections import Sections, extract_sections
@@ -75,9 +75,9 @@ def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: in
     sparsely on the other gives the middle between its walls."""
     out = np.full((sections.counts.size, 3), np.nan)
     up = np.array([0.0, 0.0, 1.0]) if abs(float(F[2])) < 0.95 else np.array([1.0, 0.0, 0.0])
-    e1 = np.cross(F, up)
+    e1 = cross(F, up)
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(F, e1)
+    e2 = cross(F, e1)
     for i in range(sections.counts.size):
         pts = np.ascontiguousarray(sections.points[sections.labels == i], dtype=np.float64)
         if len(pts) == 0:
@@ -202,19 +202,20 @@ def _near_path(points: np.ndarray, knots: Sequence[np.ndarray], radius: float) -
 
 
 def _frame_across(along: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    e1 = np.cross(along, np.array([0.0, 0.0, 1.0]))
+    e1 = cross(along, np.array([0.0, 0.0, 1.0]))
     if np.linalg.norm(e1) < 1e-6:
-        e1 = np.cross(along, np.array([1.0, 0.0, 0.0]))
+        e1 = cross(along, np.array([1.0, 0.0, 0.0]))
     e1 = unit(e1)
-    return e1, np.cross(along, e1)
+    return e1, cross(along, e1)
 
 
 def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
                         spacing: float, reach: float) -> np.ndarray | None:
-    """The smallest shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
-    :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s; on the first ring
-    with clear paths, the one with the most clearance. None: no clear path within reach (clutter
-    across the whole section)."""
+    """A shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
+    :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s: the smallest
+    whose path is in the open (clear by 2 d_safe), else the clear one with the most clearance (the
+    smaller shift of two alike). A gap between clutter just wide enough is taken only when there is
+    no open way round within reach. None: no clear path (clutter across the whole section)."""
     e1, e2 = _frame_across(unit(g2 - c))
     # samples d_safe / 3 apart, each clear by sqrt(d_safe^2 + (spacing / 2)^2): clear in between too
     spacing = max(spacing, d_safe / 3.0)
@@ -225,17 +226,20 @@ def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: n
     tree = cKDTree(near)
     a = 2.0 * np.pi * np.arange(SEARCH_DIRECTIONS) / SEARCH_DIRECTIONS
     dirs = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
-    step = 0.5 * d_safe
+    step, open_ = 0.5 * d_safe, 2.0 * d_safe
+    found: tuple[float, np.ndarray] | None = None
     for ring in range(1, int(np.floor(reach / step + 1e-9)) + 1):
         shifts = ring * step * dirs
         legs = (float(np.linalg.norm(g1 - c)) + ring * step, float(np.linalg.norm(g2 - g1)))
         paths = np.stack([path_samples(c, g1 + s, g2 + s, spacing, legs) for s in shifts])
-        d, _ = tree.query(paths.reshape(-1, 3), distance_upper_bound=2.0 * d_safe)
+        d, _ = tree.query(paths.reshape(-1, 3), distance_upper_bound=open_ + spacing)
         worst = d.reshape(len(shifts), -1).min(axis=1)
         best = int(np.argmax(worst))
-        if worst[best] > need:
+        if worst[best] >= open_ + 0.5 * spacing:
             return shifts[best]
-    return None
+        if worst[best] > need and (found is None or worst[best] > found[0] + 0.5 * step):
+            found = (float(worst[best]), shifts[best])
+    return None if found is None else found[1]
 
 
 def _pushed_clear(cloud: WsSource, c: np.ndarray, g1: np.ndarray, end: np.ndarray, d_safe: float,
