@@ -186,17 +186,12 @@ def test_a_path_between_two_bars_too_close_is_searched_around_them():
     assert abs(h1[2]) > 0.3 + 0.1 + d_safe - 0.05  # over or under both bars
 
 
-def test_the_search_prefers_the_open_way_round_and_finds_none_when_the_section_is_closed():
+def test_the_search_takes_the_smallest_clear_shift_and_none_when_the_section_is_closed():
     c, g1, g2 = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([2.0, 0.0, 0.0])
-    duct = _bars_across(1.5, (0.35,))  # a duct 0.35 m above the path
-    shift = search_clear_offset(duct, c, g1, g2, 0.45, 0.05, 1.0)
-    assert shift is not None and shift[2] < 0  # away from the duct, into the open below it
-    assert _path_clearance(duct, c, g1 + shift, g2 + shift) > 2 * 0.45
-    y, x = np.meshgrid(np.arange(-3, 3, 0.05), np.arange(0, 3, 0.05))
-    floor = np.stack([x.ravel(), y.ravel(), np.full(x.size, -0.75)], axis=1)  # no open way: 1 m between
-    shift = search_clear_offset(np.vstack([duct, floor]), c, g1, g2, 0.45, 0.05, 1.0)
-    assert shift is not None and -0.3 < shift[2] < 0  # between the duct and the floor
-    assert _path_clearance(np.vstack([duct, floor]), c, g1 + shift, g2 + shift) > 0.45
+    one = _bars_across(1.5, (0.35,))  # a duct 0.35 m above the path: one ring (0.225 m) down clears it
+    shift = search_clear_offset(one, c, g1, g2, 0.45, 0.05, 1.0)
+    assert shift is not None and np.linalg.norm(shift) == pytest.approx(0.225) and shift[2] < 0
+    assert _path_clearance(one, c, g1 + shift, g2 + shift) > 0.45
     y, z = np.meshgrid(np.arange(-3, 3, 0.05), np.arange(-3, 3, 0.05))
     face = np.stack([np.full(y.size, 1.5), y.ravel(), z.ravel()], axis=1)  # the tunnel ends ahead
     assert search_clear_offset(face, c, g1, g2, 0.45, 0.05, 1.0) is None

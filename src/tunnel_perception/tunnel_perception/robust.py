@@ -211,11 +211,11 @@ def _frame_across(along: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
                         spacing: float, reach: float) -> np.ndarray | None:
-    """A shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
-    :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s: the smallest
-    whose path is in the open (clear by 2 d_safe), else the clear one with the most clearance (the
-    smaller shift of two alike). A gap between clutter just wide enough is taken only when there is
-    no open way round within reach. None: no clear path (clutter across the whole section)."""
+    """The smallest shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
+    :data:`SEARCH_DIRECTIONS` directions each) whose whole path keeps d_safe from W_s; on the first ring
+    with clear paths, the one with the most clearance. None: no clear path within reach (clutter
+    across the whole section). (Preferring a way round in the open to the smallest shift pulled the
+    vehicle into every cross-cut: the open space there is the branch.)"""
     e1, e2 = _frame_across(unit(g2 - c))
     # samples d_safe / 3 apart, each clear by sqrt(d_safe^2 + (spacing / 2)^2): clear in between too
     spacing = max(spacing, d_safe / 3.0)
@@ -226,20 +226,17 @@ def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: n
     tree = cKDTree(near)
     a = 2.0 * np.pi * np.arange(SEARCH_DIRECTIONS) / SEARCH_DIRECTIONS
     dirs = np.cos(a)[:, None] * e1 + np.sin(a)[:, None] * e2
-    step, open_ = 0.5 * d_safe, 2.0 * d_safe
-    found: tuple[float, np.ndarray] | None = None
+    step = 0.5 * d_safe
     for ring in range(1, int(np.floor(reach / step + 1e-9)) + 1):
         shifts = ring * step * dirs
         legs = (float(np.linalg.norm(g1 - c)) + ring * step, float(np.linalg.norm(g2 - g1)))
         paths = np.stack([path_samples(c, g1 + s, g2 + s, spacing, legs) for s in shifts])
-        d, _ = tree.query(paths.reshape(-1, 3), distance_upper_bound=open_ + spacing)
+        d, _ = tree.query(paths.reshape(-1, 3), distance_upper_bound=2.0 * d_safe)
         worst = d.reshape(len(shifts), -1).min(axis=1)
         best = int(np.argmax(worst))
-        if worst[best] >= open_ + 0.5 * spacing:
+        if worst[best] > need:
             return shifts[best]
-        if worst[best] > need and (found is None or worst[best] > found[0] + 0.5 * step):
-            found = (float(worst[best]), shifts[best])
-    return None if found is None else found[1]
+    return None
 
 
 def _pushed_clear(cloud: WsSource, c: np.ndarray, g1: np.ndarray, end: np.ndarray, d_safe: float,
