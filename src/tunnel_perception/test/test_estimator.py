@@ -21,7 +21,6 @@ from tunnel_perception.pipeline import (
 from tunnel_perception.robust import (
     VALID,
     Candidate,
-    axis_along,
     path_samples,
     search_clear_offset,
     step2_section_distances,
@@ -207,13 +206,3 @@ def test_the_path_is_checked_only_lookahead_past_g1():
     assert not clear
     h1, h2, moved, clear = step8_clear_path(StaticCloud(W), c, g1, g2, 0.45, 0.1, 0.05, tries=0, lookahead=0.5)
     assert clear and not moved and np.array_equal(h1, g1) and np.array_equal(h2, g2)
-
-
-def test_an_axis_across_the_heading_is_no_tunnels():
-    F = np.array([1.0, 0.0, 0.0])
-    g1 = np.array([1.6, 1.3, -0.3])
-    bend, dive, back = np.array([1.0, 0.3, -0.2]), np.array([0.27, 0.06, -0.96]), np.array([-1.0, 0.0, 0.0])
-    assert axis_along(g1, g1 + bend, F, 60.0)  # a bend, a slope
-    assert not axis_along(g1, g1 + dive, F, 60.0)  # G2 below G1
-    assert not axis_along(g1, g1 + back, F, 60.0)
-    assert axis_along(g1, g1 + dive, F, 180.0)  # the paper: no check

@@ -119,9 +119,6 @@ PERCEPTION_PARAMS = ParamSet(
         Param("heading_max_angle", 60.0, "a velocity farther than this from the body x axis (the take-off's climb, a "
               "drift in a hover) is no flight along the tunnel: F is the body x axis (180: always the velocity, "
               "eq. 7)", "deg", greater_than=0.0, at_most=180.0),
-        Param("axis_max_angle", 60.0, "robust: an axis G1 -> G2 farther than this from the heading F is no tunnel's "
-              "(the centroid of a floor-only section above one of a roof-only section): the cycle has none (180: no "
-              "check, the paper)", "deg", greater_than=0.0, at_most=180.0),
         Param("k_nearest", 30, "simple: points nearest to c averaged into G_a", at_least=1),
         Param("cone_deg", 10.0, "simple: half-angle of the cone 'in the direction of' i_b, +-beta", "deg",
               greater_than=0.0, less_than=90.0),

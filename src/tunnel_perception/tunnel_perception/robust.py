@@ -49,7 +49,7 @@ class RobustOutcome:
     g1: np.ndarray | None  # step 8
     g2: np.ndarray | None
     adjusted_used: bool  # G1 or G2 comes from step 6 (or was moved off clutter beside the path)
-    path_blocked: bool = False  # step 8 found two points but no clear path to them, or no axis (axis_along)
+    path_blocked: bool = False  # step 8 found two points but no clear path to them
 
 
 def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Sequence[float] = ()) -> np.ndarray:
@@ -305,17 +305,6 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
     return g1 + shift, g2 + shift, bool(np.any(shift)), True
 
 
-def axis_along(g1: np.ndarray, g2: np.ndarray, F: np.ndarray, max_angle_deg: float) -> bool:
-    """Whether the axis G1 -> G2 lies within ``max_angle_deg`` of the heading F: sections are planes
-    across F, so a tunnel's axis crosses them at a fair angle; G2 below G1 (a floor-only section
-    behind a nearer whole one, a tunnel's unseen end) is none, and steering by it dives."""
-    if max_angle_deg >= 180.0:
-        return True
-    d = g2 - g1
-    n = float(np.linalg.norm(d))
-    return n > 0 and float(np.dot(d, F)) / (n * float(np.linalg.norm(F))) >= math.cos(math.radians(max_angle_deg))
-
-
 def step9_counter(counter: int, n_valid: int, k: int) -> tuple[int, bool]:
     """Step 9: increment the counter i when L has fewer than 2 valid points, else reset it to 0;
     terminate when it reaches k."""
@@ -375,8 +364,6 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     a, b = pick
     g1, g2 = a.position.copy(), b.position.copy()
     adjusted = ADJUSTED in (a.status, b.status)
-    if not axis_along(g1, g2, F, float(p.get("axis_max_angle", 180.0))):
-        return RobustOutcome(candidates, sections, None, None, False, path_blocked=True)
     if p["path_clearance"]:
         g1, g2, moved, clear = step8_clear_path(cloud, c, g1, g2, p["d_safe"], p["push_margin"],
                                                 max(p["voxel_size"], 0.05),
