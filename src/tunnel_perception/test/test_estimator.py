@@ -197,12 +197,17 @@ def test_the_search_takes_the_smallest_clear_shift_and_none_when_the_section_is_
     assert search_clear_offset(face, c, g1, g2, 0.45, 0.05, 1.0) is None
 
 
-def test_the_path_is_checked_only_lookahead_past_g1():
-    """A duct across the leg to G2 1.5 m past G1 blocks the whole leg, not the part the next cycles
-    fly before they check again."""
+def test_the_path_is_checked_only_lookahead_metres_ahead():
+    """A duct across the leg to G2 1.5 m past G1 blocks the whole path, not the part the next cycles
+    fly before they check again; nor does one near a G1 sized out far ahead."""
     W = _bars_across(2.5, (0.2,))
     c, g1, g2 = np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([3.0, 0.0, 0.0])
     *_, clear = step8_clear_path(StaticCloud(W), c, g1, g2, 0.45, 0.1, 0.05, tries=0)
     assert not clear
-    h1, h2, moved, clear = step8_clear_path(StaticCloud(W), c, g1, g2, 0.45, 0.1, 0.05, tries=0, lookahead=0.5)
+    h1, h2, moved, clear = step8_clear_path(StaticCloud(W), c, g1, g2, 0.45, 0.1, 0.05, tries=0, lookahead=1.5)
     assert clear and not moved and np.array_equal(h1, g1) and np.array_equal(h2, g2)
+    far1, far2 = np.array([3.0, 0.0, 0.0]), np.array([4.0, 0.0, 0.0])
+    *_, clear = step8_clear_path(StaticCloud(W), c, far1, far2, 0.45, 0.1, 0.05, tries=0, lookahead=1.5)
+    assert clear
+    *_, clear = step8_clear_path(StaticCloud(W), c, far1, far2, 0.45, 0.1, 0.05, tries=0, lookahead=2.5)
+    assert not clear

@@ -103,8 +103,9 @@ PERCEPTION_PARAMS = ParamSet(
               "unevenly they were sampled)", choices=CENTROIDS),
         Param("path_clearance", True, "the path to G1 and G2, not only the two points, keeps d_safe from W_s: "
               "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
-        Param("path_lookahead", 0.5, "path_clearance: the path is checked to G1 and this far on toward G2 (each "
-              "cycle checks again; a goal far ahead behind a bend is no obstacle yet)", "m", greater_than=0.0),
+        Param("path_lookahead", 2.0, "path_clearance: the first this many metres of the path toward G1 and on "
+              "toward G2 must be clear (each cycle checks again: clutter near a goal sized out far ahead, or past a "
+              "bend, is no obstacle yet)", "m", greater_than=0.0),
         Param("path_search_reach", 1.0, "path_clearance: a clear path is searched up to this many tunnel radii "
               "around the estimate (1 m before the radius is measured; rings d_safe/2 apart; 0: no search) when "
               "pushing it off clutter fails, or clutter blocks the path to G2", at_least=0.0),

@@ -273,6 +273,17 @@ def _searched(cloud: WsSource, c: np.ndarray, g1: np.ndarray, end: np.ndarray, d
     return search_clear_offset(cloud.points, c, g1, end, d_safe, spacing, reach)
 
 
+def _path_start(c: np.ndarray, g1: np.ndarray, g2: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``length`` metres of the path c -> G1 -> G2, as its two legs' ends."""
+    first = float(np.linalg.norm(g1 - c))
+    if first >= length:
+        a = c + (g1 - c) * (length / first)
+        return a, a
+    leg = float(np.linalg.norm(g2 - g1))
+    rest = length - first
+    return g1, (g1 + (g2 - g1) * (rest / leg) if leg > rest else g2)
+
+
 def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
                      push_margin: float, spacing: float, tries: int = 3, search_reach: float = 0.0,
                      lookahead: float = np.inf) -> tuple[np.ndarray, np.ndarray, bool, bool]:
@@ -280,19 +291,18 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
     (a machine at the wall, a block on the floor, a duct under the roof) moves G1 and G2 alike,
     perpendicular to the path. Returns (G1, G2, moved, clear).
 
-    - The near path, to G1 and ``lookahead`` metres on toward G2 (every cycle checks again), must be
-      clear: pushes off the nearest point at the worst sample (d_safe - d + push_margin, up to
+    - The near path, the first ``lookahead`` metres toward G1 and on toward G2 (every cycle checks
+      again), must be clear: pushes off the nearest point at the worst sample (d_safe - d + push_margin, up to
       ``tries``), then, when they end between two obstacles, :func:`search_clear_offset` up to
       ``search_reach`` around the estimate; else the cycle has no estimate.
     - The whole path, on to G2, should be: clutter across the axis farther ahead is passed by the
       nearest clear shift within ``search_reach`` while there is room to go round (a near path
       that is clear is kept when there is none)."""
-    leg = float(np.linalg.norm(g2 - g1))
-    truncated = leg > lookahead
-    end = g1 + (g2 - g1) * (lookahead / leg) if truncated else g2
-    shift, clear = _pushed_clear(cloud, c, g1, end, d_safe, push_margin, spacing, tries)
+    near_g1, end = _path_start(c, g1, g2, lookahead)
+    truncated = not (np.array_equal(near_g1, g1) and np.array_equal(end, g2))
+    shift, clear = _pushed_clear(cloud, c, near_g1, end, d_safe, push_margin, spacing, tries)
     if not clear:
-        offset = _searched(cloud, c, g1, end, d_safe, spacing, search_reach) if search_reach > 0 else None
+        offset = _searched(cloud, c, near_g1, end, d_safe, spacing, search_reach) if search_reach > 0 else None
         if offset is None:
             return g1 + shift, g2 + shift, bool(np.any(shift)), False
         shift = offset
