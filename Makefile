@@ -1,6 +1,6 @@
 # TunnelNav: `make demo` flies the built-in simulated tunnel; `make test` runs every test.
 SHELL := /bin/bash
-.PHONY: setup demo test bench lint lock clean
+.PHONY: setup demo test bench lint lock clean sitl test-sitl
 
 setup:
 	@tools/setup.sh
@@ -10,6 +10,13 @@ demo: setup
 
 test: setup
 	@tools/run_tests.sh
+
+# Real autopilots: build PX4 and ArduCopter SITL from fetched sources (tools/sitl.sh), fly them (test/sitl/).
+sitl:
+	@tools/sitl.sh
+
+test-sitl: setup
+	@tools/run_tests.sh test/sitl -n 0
 
 bench: setup
 	@./tunnelnav bench
