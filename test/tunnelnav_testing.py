@@ -201,12 +201,13 @@ class Demo:
 
     Without ``fcu_url`` the built-in simulated PX4 (in sim_node) is flown on free UDP ports;
     with it, ``demo --fcu URL`` flies an autopilot running elsewhere (e.g. a ``sim_fcu`` process).
-    ``SHARED_MACHINE`` comes first, so ``params`` may override it."""
+    ``SHARED_MACHINE`` comes first, so ``params`` may override it. ``launcher`` prefixes the command
+    (e.g. ``nsenter --net=...``: the run in the network namespace of a SITL autopilot)."""
 
     def __init__(self, run_dir: Path, *params: str, world: str = "lab2", record: bool = True,
-                 fcu_url: str | None = None):
+                 fcu_url: str | None = None, launcher: tuple[str, ...] = ()):
         self.run_dir = run_dir
-        args = [sys.executable, "-m", "tunnel_bringup.cli", "demo", "--world", world, "--out", str(run_dir)]
+        args = [*launcher, sys.executable, "-m", "tunnel_bringup.cli", "demo", "--world", world, "--out", str(run_dir)]
         if fcu_url:
             args += ["--fcu", fcu_url]
             ports = []
