@@ -58,8 +58,8 @@ class Autopilot:
     """One SITL autopilot in its own namespace; ``params`` are set before the flight (PX4: the ``param``
     command over its daemon socket; ArduCopter: an extra ``--defaults`` file)."""
 
-    def __init__(self, name: str, work: Path, params: dict[str, float] | None = None):
-        self.name, self.work = name, work
+    def __init__(self, name: str, work: Path, params: dict[str, float] | None = None, ready: bool = True):
+        self.name, self.work, self.ready = name, work, ready
         self.ns = LoopbackNamespace()
         self.run_dir = work / f"{name}run"
         self.log = work / f"{name}.log"
@@ -85,7 +85,8 @@ class Autopilot:
         self.wait_log("Startup script returned successfully", 60)
         for name, value in params.items():
             self.px4_shell("param", "set", name, str(value))
-        self.wait_log("Ready for takeoff", 90)
+        if self.ready:  # PX4 says so once its estimator has converged and the preflight checks pass
+            self.wait_log("Ready for takeoff", 90)
 
     def px4_shell(self, *args: str) -> str:
         """A PX4 shell command (``px4-<cmd>`` client over the daemon socket of this instance)."""

@@ -37,8 +37,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 def sitl(tmp_path) -> Iterator:
     started: list[Autopilot] = []
 
-    def start(name: str, params: dict[str, float] | None = None) -> Autopilot:
-        ap = Autopilot(name, tmp_path / f"{name}{len(started)}", params)
+    def start(name: str, params: dict[str, float] | None = None, ready: bool = True) -> Autopilot:
+        ap = Autopilot(name, tmp_path / f"{name}{len(started)}", params, ready)
         started.append(ap)
         return ap
 

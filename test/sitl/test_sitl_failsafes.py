@@ -1,0 +1,70 @@
+"""The documented failsafes (README "Failsafes", docs/mavlink.md#failsafes) on real PX4 and ArduCopter SITL.
+
+- the autopilot killed in flight (SIGKILL: the link lost, as a cut cable): the bridge reports the link
+  lost, control_node stops commanding, and after ``link_lost_grace`` the run ends with exit 5;
+- a stale pose (PX4: its LOCAL_POSITION_NED stream stopped from its own shell, the link and the other
+  streams up): control_node's FAILSAFE_LAND asks the autopilot to land, it lands and disarms, exit 1;
+- arming refused (ArduCopter: vision-only EKF3 configuration and no vision pose sent): the autopilot says
+  why, the mission never takes off, exit 5 with its reason. PX4 v1.16 does NOT refuse here: attitude
+  offboard needs no position estimate, so it arms and flies on a position that is not one
+  (docs/autopilots.md); that case is the stack's to catch (control_node waiting for ``estimator_ok``)."""
+
+from __future__ import annotations
+
+import re
+import time
+
+import pytest
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+#: Vision-only estimator, no vision sent: neither autopilot has a position, both must refuse to arm.
+#: PX4: ekf2 params_external_vision.yaml / params_gnss.yaml / module.yaml; SIH's simulated GPS off.
+#: ArduCopter: AP_NavEKF3.cpp (EK3_SRC1_*: 6 = ExternalNav), AP_GPS (GPS1_TYPE), AP_VisualOdom (VISO_TYPE).
+VISION_ONLY = {
+    "px4": {"SYS_HAS_GPS": 0, "SIM_GPS_USED": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3},
+    "ardupilot": {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6, "EK3_SRC1_POSZ": 6,
+                  "EK3_SRC1_YAW": 6},
+}
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_an_autopilot_killed_in_flight_is_a_lost_link_and_the_run_exits_5(tmp_path, sitl, autopilot):
+    ap = sitl(autopilot)
+    demo = ap.demo(tmp_path / "killed", "tunnelnav.link_lost_grace=3")
+    demo.wait_for("mission AUTONOMOUS", timeout=240)
+    time.sleep(1.0)
+    ap.kill()
+    demo.wait_for("FCU link lost", timeout=60)
+    code = demo.finish(timeout=120)
+    out = demo.output()
+    bridge_log = (demo.run_dir / "logs" / "mavlink_bridge_node.log").read_text()
+    assert re.search(r"link LOST: no message from the FCU for [0-9.]+ s", bridge_log), bridge_log[-3000:]
+    assert code == 5, out
+    assert "FCU link lost in flight for 3 s: the autopilot's own offboard-loss failsafe" in out, out
+    phases = demo.phases()
+    assert phases.index("AUTONOMOUS") < len(phases) - 1, phases  # control_node noticed
+
+
+def test_a_stale_pose_lands_px4_through_the_failsafe(tmp_path, sitl):
+    ap = sitl("px4")
+    demo = ap.demo(tmp_path / "stale", "control_node.pose_timeout=1.0")
+    demo.wait_for("mission AUTONOMOUS", timeout=240)
+    time.sleep(1.0)
+    ap.px4_shell("mavlink", "stream", "-u", "14580", "-s", "LOCAL_POSITION_NED", "-r", "0")
+    code = demo.finish(timeout=180)
+    out = demo.output()
+    phases = demo.phases()
+    assert "FAILSAFE_LAND" in phases, (phases, out)
+    assert phases[-1] == "LANDED", phases
+    assert code == 1 and "mission complete: landed, disarmed" in out, out
+
+
+def test_arming_refused_without_a_position_stops_the_run_with_the_reason(tmp_path, sitl):
+    ap = sitl("ardupilot", VISION_ONLY["ardupilot"], ready=False)
+    demo = ap.demo(tmp_path / "refused", "control_node.arming_timeout=8")
+    code = demo.finish(timeout=240)
+    out = demo.output()
+    assert code == 5, out
+    assert "the flight controller did not arm" in out, out
+    assert "TAKEOFF" not in demo.phases(), demo.phases()
