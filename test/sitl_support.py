@@ -9,6 +9,7 @@ collects this folder: pyproject's ``--ignore=test/sitl``)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -39,6 +40,13 @@ class LoopbackNamespace:
                                        start_new_session=True)
         self.enter = ("nsenter", f"--net=/proc/{self.holder.pid}/ns/net", "--")
         deadline = time.monotonic() + 10
+        own = os.readlink("/proc/self/ns/net")
+        while True:  # until unshare has made the namespace (before that the holder's is ours) and lo is up
+            with contextlib.suppress(OSError):
+                if os.readlink(f"/proc/{self.holder.pid}/ns/net") != own:
+                    break
+            assert self.holder.poll() is None and time.monotonic() < deadline, "unshare -n made no namespace"
+            time.sleep(0.02)
         while True:
             links = subprocess.run([*self.enter, "ip", "-o", "link"], capture_output=True, text=True).stdout
             if ": lo:" in links and "UP" in links:
