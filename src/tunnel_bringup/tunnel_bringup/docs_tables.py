@@ -276,6 +276,8 @@ DYNAMIC_TOPICS: dict[tuple[str, str], tuple[str, ...]] = {
     ("control_node", "topic"): ("/camera/<name>/points",),
     ("sim_node", "self.p['vision_topic']"): ("<vision_topic>",),
     ("mavlink_bridge_node", "values['vision_topic']"): ("<vision_topic>",),
+    ("sim_node", "self.p['pose_topic']"): ("/vehicle/pose", "<truth_topic>"),
+    ("mavlink_bridge_node", "values['truth_topic']"): ("<truth_topic>",),
     ("mavlink_bridge_node", "f'/vehicle/{name}'"): ("/vehicle/<command>",),
     ("control_node", "f'/vehicle/{a}'"): ("/vehicle/<command>",),
     ("every node", "topic or f'/{node.get_name()}/status'"): ("/<node>/status",),
@@ -311,6 +313,8 @@ TOPIC_MEANINGS: dict[str, str] = {
     "/vehicle/state": "armed, mode, offboard, link, landed, battery, estimator_ok (on change and at 1 Hz)",
     "<vision_topic>": "visual odometry of base_link in map, forwarded to the FCU (parameter `vision_topic`; "
                       "the sim profile: `/t265/pose`, sim_node's simulated T265)",
+    "<truth_topic>": "SITL only: the simulator's ground truth of base_link, ENU from its first fix (parameter "
+                     "`truth_topic`; `demo --fcu URL --vision`: `/sim/fcu_truth`, sim_node renders from it)",
     "/sim/true_pose": "the simulated vehicle's true pose",
     "/sim/clearance": "true distance from the vehicle to the nearest wall (m)",
     "/<node>/status": "every node's DiagnosticStatus, 1 Hz (counters, latencies, state)",

@@ -37,6 +37,7 @@ from tunnel_mavlink_bridge.params import BridgeConfig
 from tunnel_mavlink_bridge.personality import AutopilotPersonality, CommandSpec
 from tunnel_mavlink_bridge.px4 import OFFBOARD_MIN_STREAM_S, Px4Personality
 from tunnel_mavlink_bridge.setpoints import ENTRY_MARGIN_S, SetpointStreamer, make_setpoint
+from tunnel_mavlink_bridge.sim_truth import TRUTH_MESSAGES, SimTruthDecoder, TruePose
 from tunnel_mavlink_bridge.telemetry import TelemetryDecoder, VehiclePose, VehicleState
 from tunnel_mavlink_bridge.timesync import TimeSync, reply
 from tunnel_mavlink_bridge.vision import VisionForwarder
@@ -59,8 +60,11 @@ class MavlinkBridge:
 
     def __init__(self, config: BridgeConfig, on_pose: PoseHandler | None = None,
                  on_state: StateHandler | None = None, logger: Any = None,
-                 ros_now_ns: Callable[[], int] = time.time_ns, interval_log: int = 0):
+                 ros_now_ns: Callable[[], int] = time.time_ns, interval_log: int = 0,
+                 on_truth: Callable[[TruePose, int], None] | None = None):
         self.config = config
+        self._on_truth = on_truth
+        self.truth = SimTruthDecoder()
         self._on_pose = on_pose
         self._on_state = on_state
         self._log = logger or logging.getLogger("tunnel_mavlink_bridge")
@@ -250,6 +254,7 @@ class MavlinkBridge:
             "setpoints_sent": self.streamer.stats.sent, "setpoint_repeats": self.streamer.stats.repeats,
             "setpoint_stops": self.streamer.stats.stale_stops, "setpoints_dropped": self.setpoints_dropped,
             "vision_forwarded": self.vision.forwarded, "vision_dropped": self.vision_dropped,
+            "truth_received": self.truth.received,
             "timesync": "synced" if self.timesync.synced else "unsynced",
             "timesync_rtt_ms": (self.timesync.rtt_ns or 0) / 1e6, "streams_requested": self.streams_requested,
             "telemetry_dropped": self.telemetry.dropped,
@@ -282,6 +287,11 @@ class MavlinkBridge:
             self.commands.handle(msg)
             if kind == "STATUSTEXT":
                 self._log.info(f"FCU: {text_field(msg.text)}")
+            return
+        if kind in ("HIL_STATE_QUATERNION", "SIM_STATE"):
+            truth = self.truth.handle(msg)
+            if truth is not None and self._on_truth is not None:
+                self._on_truth(truth, self._ros_now_ns())
             return
         if kind == "TIMESYNC":
             now = self._ros_now_ns()
@@ -375,6 +385,8 @@ class MavlinkBridge:
 
     def _request_streams(self) -> None:
         rates = self.telemetry.stream_rates(self.config.telemetry_rate, self.config.status_rate)
+        if self.config.truth_rate > 0 and self.personality is not None:
+            rates[TRUTH_MESSAGES[self.personality.name]] = self.config.truth_rate
         failed = []
         for msg_id, hz in rates.items():
             if self._stop.is_set() or not self.link.up:

@@ -5,7 +5,8 @@ ENU, angular = body rates in base_link FLU), ``/vehicle/state`` (DiagnosticStatu
 mode, offboard, link, landed, battery_v, battery_pct, estimator_ok; ERROR while the link is lost)
 and ``/mavlink_bridge/status``. Subscribes ``/control/setpoint`` (PoseStamped: orientation = desired
 attitude, position.x = normalised thrust, position.y = yaw-rate feed-forward) and, when
-``vision_topic`` is set, the visual-odometry PoseStamped. Services (std_srvs/Trigger):
+``vision_topic`` is set, the visual-odometry PoseStamped. With ``truth_topic`` set (SITL only) it
+publishes there the simulator's ground truth (:mod:`.sim_truth`). Services (std_srvs/Trigger):
 ``/vehicle/arm``, ``/vehicle/disarm``, ``/vehicle/offboard``, ``/vehicle/takeoff``, ``/vehicle/land``;
 the response message is the FCU's answer in words.
 
@@ -42,6 +43,7 @@ from tunnel_common.throttle import WarningThrottle
 from tunnel_mavlink_bridge.bridge import MavlinkBridge
 from tunnel_mavlink_bridge.commands import CommandOutcome
 from tunnel_mavlink_bridge.params import BRIDGE_PARAMS, BridgeConfig
+from tunnel_mavlink_bridge.sim_truth import TruePose
 from tunnel_mavlink_bridge.telemetry import VehiclePose, VehicleState
 
 NODE_NAME = "mavlink_bridge_node"
@@ -81,7 +83,10 @@ class MavlinkBridgeNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, "/vehicle/pose", COMMAND_QOS)
         self._velocity_pub = self.create_publisher(TwistStamped, "/vehicle/velocity", COMMAND_QOS)
         self._state_pub = self.create_publisher(DiagnosticStatus, "/vehicle/state", LATCHED_QOS)
+        self._truth_pub = (self.create_publisher(PoseStamped, values["truth_topic"], COMMAND_QOS)
+                           if values["truth_topic"] else None)
         self.bridge = MavlinkBridge(config, on_pose=self._publish_pose, on_state=self._publish_state,
+                                    on_truth=self._publish_truth if self._truth_pub is not None else None,
                                     logger=self._log, ros_now_ns=lambda: self.get_clock().now().nanoseconds)
         self.bridge.start()  # InputError (port in use, no device) -> one line, exit 2
         self.create_subscription(PoseStamped, "/control/setpoint", self._on_setpoint, COMMAND_QOS)
@@ -162,6 +167,16 @@ class MavlinkBridgeNode(Node):
         tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = (float(x) for x in pose.velocity)
         tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = (float(x) for x in pose.body_rates)
         self._velocity_pub.publish(tw)
+
+    def _publish_truth(self, truth: TruePose, now_ns: int) -> None:
+        """The SITL simulator's ground truth (truth_topic), stamped on arrival."""
+        msg = PoseStamped()
+        msg.header.stamp = _stamp(now_ns)
+        msg.header.frame_id = self._frame_id
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(x) for x in truth.position)
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = (float(x) for x in truth.attitude)
+        self._truth_pub.publish(msg)
 
     def _publish_state(self, state: VehicleState) -> None:
         msg = DiagnosticStatus()

@@ -66,6 +66,10 @@ BRIDGE_PARAMS = ParamSet(
               length=3, greater_than=0.0),
         Param("takeoff_altitude", 1.0, "/vehicle/takeoff climbs this far above home", "m", greater_than=0.0,
               at_most=100.0),
+        Param("truth_topic", "", "SITL only: publish the simulator's ground truth (PX4 SIH HIL_STATE_QUATERNION, "
+              "ArduPilot SIM_STATE) here as a PoseStamped in a local ENU frame from its first fix; '' = off"),
+        Param("truth_rate", 50.0, "requested rate of the ground-truth stream (truth_topic)", "Hz", greater_than=0.0,
+              at_most=250.0),
         Param("signing_key_file", "", "MAVLink 2 signing key (32 bytes, 64 hex digits or a passphrase); '' = off"),
         Param("signing_link_id", 1, "MAVLink 2 signing link id", at_least=0, at_most=255),
         Param("frame_id", "map", "frame of /vehicle/pose and /vehicle/velocity"),
@@ -101,11 +105,12 @@ class BridgeConfig:
     vision_position_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
     vision_angle_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
     takeoff_altitude: float = 1.0
+    truth_rate: float = 0.0  # SITL ground truth requested at this rate (0 = not requested)
 
     @classmethod
     def from_params(cls, values: dict[str, Any] | None = None) -> BridgeConfig:
         """Validate ``values`` through BRIDGE_PARAMS (raises ParameterError/InputError); ROS-only
-        parameters (vision_topic, frame_id) are ignored here."""
+        parameters (vision_topic, frame_id) are ignored here; the truth stream is requested when truth_topic is set."""
         p = BRIDGE_PARAMS.validate(values or {})
         key = load_signing_key(p["signing_key_file"]) if p["signing_key_file"] else None
         link = LinkConfig(url=parse_fcu_url(p["fcu_url"]), system_id=p["system_id"], component_id=p["component_id"],
@@ -120,4 +125,4 @@ class BridgeConfig:
                    telemetry_rate=p["telemetry_rate"], status_rate=p["status_rate"], pose_source=p["pose_source"],
                    vision_message=p["vision_message"], vision_rate=p["vision_rate"],
                    vision_position_std=tuple(p["vision_position_std"]), vision_angle_std=tuple(p["vision_angle_std"]),
-                   takeoff_altitude=p["takeoff_altitude"])
+                   takeoff_altitude=p["takeoff_altitude"], truth_rate=p["truth_rate"] if p["truth_topic"] else 0.0)

@@ -25,6 +25,10 @@ and the plots of Fig. 15-20 (velocity_distance.png, thrust_attitude.png with the
 flies) renders from the autopilot's own /vehicle/pose instead. The tunnel is placed at the first
 pose: its start (on its floor) at the vehicle's position, its start heading along the vehicle's
 yaw. Everything logged (trajectory.csv, summary, plots) is in the tunnel's frame.
+With ``pose_topic`` set to the bridge's ``truth_topic`` (a SITL's own ground truth, not its
+estimate; ``tunnelnav demo --fcu URL --vision``) the cameras are rendered from the truth, and
+``vision_topic`` may be set: the simulated visual odometry is then derived from that truth and
+published in map (the truth's frame), for the bridge to send to the autopilot.
 """
 
 from __future__ import annotations
@@ -117,6 +121,8 @@ BASE_PARAMS = ParamSet("sim_node", (
     Param("camera_noise", True, "depth noise and dropout holes as the camera model says"),
     Param("fcu", "builtin", "builtin: run the simulated PX4 here; external: render from /vehicle/pose",
           choices=("builtin", "external")),
+    Param("pose_topic", "/vehicle/pose", "fcu=external: the vehicle's pose to render from (/vehicle/pose: the "
+          "autopilot's estimate; the bridge's truth_topic: a SITL's ground truth)"),
     Param("output_dir", "", "write trajectory.csv, world.ply, summary.json and plots here ('' = none)"),
     Param("log_rate", 20.0, "rate of the true-state log and /sim/true_pose", "Hz", greater_than=0.0, at_most=200.0),
     Param("vehicle_radius", 0.2, "closer to the true wall than this counts as a collision", "m", greater_than=0.0),
@@ -127,8 +133,9 @@ BASE_PARAMS = ParamSet("sim_node", (
     Param("vision_noise", 0.005, "white noise of the visual odometry position", "m", at_least=0.0),
     Param("vision_drift", 0.002, "random-walk drift of the visual odometry position", "m/sqrt(s)", at_least=0.0),
 ), relations=(
-    lambda p: None if not p["vision_topic"] or p["fcu"] == "builtin" else
-    "parameter 'vision_topic' needs fcu=builtin (an external autopilot's simulator has its own position source)",
+    lambda p: None if not p["vision_topic"] or p["fcu"] == "builtin" or p["pose_topic"] != "/vehicle/pose" else
+    "parameter 'vision_topic' needs fcu=builtin or a ground-truth pose_topic (the autopilot's own estimate is no truth "
+    "to derive a visual odometry from)",
 ))
 FCU_PARAMS = ParamSet("sim_node fcu", tuple(
     Param(**{**p.__dict__, "name": "fcu." + p.name}) for p in SIM_FCU_PARAMS if p.name not in ("start", "start_yaw")))
@@ -173,7 +180,7 @@ class SimNode(Node):
             self.get_logger().info(f"simulated PX4 on udp 127.0.0.1:{self.fcu.port} "
                                    f"(sending to {self.p['fcu.remote_port']}), world {self.world.name}")
         else:
-            self.create_subscription(PoseStamped, "/vehicle/pose", self._on_vehicle_pose, SENSOR_QOS)
+            self.create_subscription(PoseStamped, self.p["pose_topic"], self._on_vehicle_pose, SENSOR_QOS)
             self.create_subscription(TwistStamped, "/vehicle/velocity", self._on_vehicle_velocity, SENSOR_QOS)
         self.render_latency = LatencyStats()
         self.closest_sensed = math.nan
@@ -296,6 +303,9 @@ class SimNode(Node):
         self.vision_drift += self.vision_rng.normal(0.0, self.p["vision_drift"] * math.sqrt(dt), 3)
         measured = np.asarray(pos, dtype=float) + self.vision_drift + self.vision_rng.normal(
             0.0, self.p["vision_noise"], 3)
+        if self.placement is not None:  # external: back into map, the frame of the autopilot's truth
+            R, t = self.placement
+            measured, quat = R @ measured + t, quat_multiply(matrix_to_quat(R), quat)
         self.vision_pub.publish(self._map_pose(measured, quat))
 
     # --- ground truth -------------------------------------------------------------------

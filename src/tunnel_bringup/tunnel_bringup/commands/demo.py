@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+#: Where the bridge publishes a SITL's ground truth for sim_node (``--fcu URL --vision``).
+TRUTH_TOPIC = "/sim/fcu_truth"
 HELP = "closed-loop flight in a simulated tunnel: five nodes over real DDS, MAVLink over UDP (make demo)"
 
 
@@ -17,6 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true", help="do not record a bag")
     p.add_argument("--fcu", metavar="URL", help="fly an external autopilot instead of the built-in simulated PX4 "
                    "(PX4 SITL: udpin:127.0.0.1:14540); sim_node then only renders the cameras from its pose")
+    p.add_argument("--vision", action="store_true", help="with --fcu, a SITL flown vision-only: the cameras and the "
+                   "simulated T265 come from the SITL's ground truth (HIL_STATE_QUATERNION / SIM_STATE), the bridge "
+                   "sends the T265 pose to the autopilot (set it up for vision, GPS off: docs/autopilots.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +39,15 @@ def run(args: argparse.Namespace) -> int:
                      *overrides]
     if args.no_record:
         overrides.append("tunnelnav.record=false")
-    if args.fcu:
+    if args.vision and not args.fcu:
+        print("tunnelnav demo: --vision needs --fcu URL (a SITL autopilot; the built-in one flies on vision already)")
+        return 2
+    if args.fcu and args.vision:
+        # the SITL's ground truth renders the cameras and drives the simulated T265, which the autopilot fuses
+        overrides = ["sim_node.fcu=external", f"sim_node.pose_topic={TRUTH_TOPIC}",
+                     f"mavlink_bridge_node.truth_topic={TRUTH_TOPIC}", f"mavlink_bridge_node.fcu_url={args.fcu}",
+                     *overrides]
+    elif args.fcu:
         # the autopilot's own simulator (or sensors) gives it a position: no simulated T265
         overrides = ["sim_node.fcu=external", "sim_node.vision_topic=", "mavlink_bridge_node.vision_topic=",
                      f"mavlink_bridge_node.fcu_url={args.fcu}", *overrides]
