@@ -29,6 +29,14 @@ AP_BIN = AP_SRC / "build" / "sitl" / "bin" / "arducopter"
 BINARIES = {"px4": PX4_BIN, "ardupilot": AP_BIN}
 URLS = {"px4": "udpin:127.0.0.1:14540", "ardupilot": "tcp:127.0.0.1:5760"}
 
+#: Vision only (GPS off, the estimator on external vision), per autopilot: test_sitl_vision.py says where each
+#: name is defined in the built sources.
+VISION = {
+    "px4": {"SIM_GPS_USED": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3},
+    "ardupilot": {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6, "EK3_SRC1_POSZ": 6,
+                  "EK3_SRC1_YAW": 6},
+}
+
 #: The worlds flown on each autopilot: the paper's lab tunnels and one Table I scenario.
 WORLDS = ("lab1", "lab2", "lab3", "a")
 
@@ -137,9 +145,11 @@ class Autopilot:
         self._out.close()
         self.ns.close()
 
-    def demo(self, run_dir: Path, *params: str, world: str = "lab2", record: bool = True) -> Demo:
-        """``tunnelnav demo --fcu URL`` in this autopilot's namespace."""
-        return Demo(run_dir, *params, world=world, record=record, fcu_url=self.url, launcher=self.ns.enter)
+    def demo(self, run_dir: Path, *params: str, world: str = "lab2", record: bool = True, vision: bool = False) -> Demo:
+        """``tunnelnav demo --fcu URL`` (``--vision``: vision-only from the SITL's truth) in this autopilot's
+        namespace."""
+        return Demo(run_dir, *params, world=world, record=record, fcu_url=self.url, launcher=self.ns.enter,
+                    cli_args=("--vision",) if vision else ())
 
 
 @dataclass
@@ -177,3 +187,25 @@ def flight_figures(autopilot: str, world: str, demo: Demo) -> FlightFigures:
     with open(os.environ.get("TUNNELNAV_SITL_RESULTS", SITL_DIR / "results.jsonl"), "a") as f:
         f.write(json.dumps(figures.__dict__) + "\n")
     return figures
+
+
+def estimate_error(bag: Path, truth_topic: str = "/sim/fcu_truth") -> tuple[float, float]:
+    """(horizontal RMS, largest 3-D distance) in m between the autopilot's estimate (/vehicle/pose) and the
+    SITL's ground truth over the recorded flight (the truth interpolated at each estimate's stamp)."""
+    import numpy as np
+    from rosbags.highlevel import AnyReader
+
+    tracks: dict[str, list[tuple[float, float, float, float]]] = {"/vehicle/pose": [], truth_topic: []}
+    with AnyReader([bag]) as reader:
+        cons = [c for c in reader.connections if c.topic in tracks]
+        for con, _, raw in reader.messages(connections=cons):
+            msg = reader.deserialize(raw, con.msgtype)
+            p, s = msg.pose.position, msg.header.stamp
+            tracks[con.topic].append((s.sec + s.nanosec * 1e-9, p.x, p.y, p.z))
+    est, truth = np.array(tracks["/vehicle/pose"]), np.array(tracks[truth_topic])
+    assert len(est) > 10 and len(truth) > 10, {k: len(v) for k, v in tracks.items()}
+    inside = (est[:, 0] >= truth[0, 0]) & (est[:, 0] <= truth[-1, 0])
+    est = est[inside]
+    at = np.stack([np.interp(est[:, 0], truth[:, 0], truth[:, i]) for i in (1, 2, 3)], axis=1)
+    err = est[:, 1:] - at
+    return float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1)))), float(np.max(np.linalg.norm(err, axis=1)))

@@ -202,12 +202,14 @@ class Demo:
     Without ``fcu_url`` the built-in simulated PX4 (in sim_node) is flown on free UDP ports;
     with it, ``demo --fcu URL`` flies an autopilot running elsewhere (e.g. a ``sim_fcu`` process).
     ``SHARED_MACHINE`` comes first, so ``params`` may override it. ``launcher`` prefixes the command
-    (e.g. ``nsenter --net=...``: the run in the network namespace of a SITL autopilot)."""
+    (e.g. ``nsenter --net=...``: the run in the network namespace of a SITL autopilot); ``cli_args`` go to
+    ``tunnelnav demo`` (e.g. ``--vision``)."""
 
     def __init__(self, run_dir: Path, *params: str, world: str = "lab2", record: bool = True,
-                 fcu_url: str | None = None, launcher: tuple[str, ...] = ()):
+                 fcu_url: str | None = None, launcher: tuple[str, ...] = (), cli_args: tuple[str, ...] = ()):
         self.run_dir = run_dir
-        args = [*launcher, sys.executable, "-m", "tunnel_bringup.cli", "demo", "--world", world, "--out", str(run_dir)]
+        args = [*launcher, sys.executable, "-m", "tunnel_bringup.cli", "demo", "--world", world, "--out", str(run_dir),
+                *cli_args]
         if fcu_url:
             args += ["--fcu", fcu_url]
             ports = []

@@ -15,18 +15,9 @@ import re
 import time
 
 import pytest
+from sitl_support import VISION
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-
-#: Vision-only estimator, no vision sent: neither autopilot has a position, both must refuse to arm.
-#: PX4: ekf2 params_external_vision.yaml / params_gnss.yaml / module.yaml; SIH's simulated GPS off.
-#: ArduCopter: AP_NavEKF3.cpp (EK3_SRC1_*: 6 = ExternalNav), AP_GPS (GPS1_TYPE), AP_VisualOdom (VISO_TYPE).
-VISION_ONLY = {
-    "px4": {"SYS_HAS_GPS": 0, "SIM_GPS_USED": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3},
-    "ardupilot": {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6, "EK3_SRC1_POSZ": 6,
-                  "EK3_SRC1_YAW": 6},
-}
-
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_an_autopilot_killed_in_flight_is_a_lost_link_and_the_run_exits_5(tmp_path, sitl, autopilot):
@@ -61,7 +52,7 @@ def test_a_stale_pose_lands_px4_through_the_failsafe(tmp_path, sitl):
 
 
 def test_arming_refused_without_a_position_stops_the_run_with_the_reason(tmp_path, sitl):
-    ap = sitl("ardupilot", VISION_ONLY["ardupilot"], ready=False)
+    ap = sitl("ardupilot", VISION["ardupilot"], ready=False)
     demo = ap.demo(tmp_path / "refused", "control_node.arming_timeout=8")
     code = demo.finish(timeout=240)
     out = demo.output()
