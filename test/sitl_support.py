@@ -32,7 +32,8 @@ URLS = {"px4": "udpin:127.0.0.1:14540", "ardupilot": "tcp:127.0.0.1:5760"}
 #: Vision only (GPS off, the estimator on external vision), per autopilot: test_sitl_vision.py says where each
 #: name is defined in the built sources.
 VISION = {
-    "px4": {"SIM_GPS_USED": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3},
+    "px4": {"SIM_GPS_USED": 0, "SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3,
+            "EKF2_MAG_TYPE": 5},
     "ardupilot": {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6, "EK3_SRC1_POSZ": 6,
                   "EK3_SRC1_YAW": 6},
 }
@@ -71,8 +72,9 @@ class LoopbackNamespace:
 
 
 class Autopilot:
-    """One SITL autopilot in its own namespace; ``params`` are set before the flight (PX4: the ``param``
-    command over its daemon socket; ArduCopter: an extra ``--defaults`` file)."""
+    """One SITL autopilot in its own namespace; ``params`` are set at boot (PX4: ``PX4_PARAM_<name>``
+    environment variables, which its rcS applies before the modules start; ArduCopter: an extra
+    ``--defaults`` file)."""
 
     def __init__(self, name: str, work: Path, params: dict[str, float] | None = None, ready: bool = True):
         self.name, self.work, self.ready = name, work, ready
@@ -95,12 +97,12 @@ class Autopilot:
     def _start_px4(self, params: dict[str, float]) -> None:
         # as the recipe's run_px4_sih.sh: SIH airframe 10040, headless, fresh parameters, loopback sockets
         build = PX4_BIN.parent.parent
+        # parameters as PX4_PARAM_<name> (rcS sets them before any module starts: no reboot needed)
         self.env = dict(os.environ, PX4_SIMULATOR="sihsim", PX4_SIM_MODEL="sihsim_quadx", PX4_SYS_AUTOSTART="10040",
-                        HEADLESS="1", PX4_RUNTIME_DIR=str(self.run_dir), PATH=f"{build / 'bin'}:{os.environ['PATH']}")
+                        HEADLESS="1", PX4_RUNTIME_DIR=str(self.run_dir), PATH=f"{build / 'bin'}:{os.environ['PATH']}",
+                        **{f"PX4_PARAM_{name}": str(value) for name, value in params.items()})
         self.proc = self._popen([str(PX4_BIN), "-d", "-w", str(self.run_dir), str(build / "etc")], self.env)
         self.wait_log("Startup script returned successfully", 60)
-        for name, value in params.items():
-            self.px4_shell("param", "set", name, str(value))
         if self.ready:  # PX4 says so once its estimator has converged and the preflight checks pass
             self.wait_log("Ready for takeoff", 90)
 

@@ -4,10 +4,12 @@
   lost, control_node stops commanding, and after ``link_lost_grace`` the run ends with exit 5;
 - a stale pose (PX4: its LOCAL_POSITION_NED stream stopped from its own shell, the link and the other
   streams up): control_node's FAILSAFE_LAND asks the autopilot to land, it lands and disarms, exit 1;
-- arming refused (ArduCopter: vision-only EKF3 configuration and no vision pose sent): the autopilot says
-  why, the mission never takes off, exit 5 with its reason. PX4 v1.16 does NOT refuse here: attitude
-  offboard needs no position estimate, so it arms and flies on a position that is not one
-  (docs/autopilots.md); that case is the stack's to catch (control_node waiting for ``estimator_ok``)."""
+- arming refused (ArduCopter: vision-only EKF3 configuration from boot and no vision pose sent): the
+  autopilot says why, the mission never takes off, exit 5 with its reason. PX4 v1.16 does NOT refuse
+  in the same configuration (GPS off, EKF2 on vision only, from boot): its first arming request is
+  denied ("Resolve system health failures first"), the retry is accepted in OFFBOARD with
+  ``estimator_ok: false`` throughout, and it flies without a position (docs/autopilots.md); catching
+  that is the stack's job (control_node arming only on ``estimator_ok``), not done yet."""
 
 from __future__ import annotations
 

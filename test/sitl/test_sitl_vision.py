@@ -5,8 +5,9 @@ Parameter names checked in the built sources: PX4 ekf2 params_external_vision.ya
 horizontal position, 1 vertical position, 3 yaw; no velocity: the bridge sends none), params_gnss.yaml
 (EKF2_GPS_CTRL), module.yaml (EKF2_HGT_REF 3 = Vision), sensor_gps_sim (SIM_GPS_USED: 0 satellites);
 ArduPilot AP_GPS.cpp (GPS1_TYPE), AP_NavEKF_Source.cpp (EK3_SRC1_POSXY/VELXY/POSZ/YAW 6 = ExternalNav),
-AP_VisualOdom.cpp (VISO_TYPE 1 = MAVLink). PX4's are set at run time (EKF2_MAG_TYPE would need a reboot:
-the magnetometer stays, consistent with the truth's yaw); ArduCopter's come in a --defaults file."""
+AP_VisualOdom.cpp (VISO_TYPE 1 = MAVLink), system_params.c (SYS_HAS_GPS), params_magnetometer.yaml
+(EKF2_MAG_TYPE 5 = None: yaw from vision). PX4's are set at boot (PX4_PARAM_<name>, applied by its rcS);
+ArduCopter's come in a --defaults file."""
 
 from __future__ import annotations
 
