@@ -17,8 +17,8 @@ set -euo pipefail
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 RECIPE="${TUNNELNAV_SITL_RECIPE:-$REPO/../shared/sitl/build_sitl.sh}"
 [ -f "$RECIPE" ] || { echo "make sitl: no build recipe at $RECIPE (set TUNNELNAV_SITL_RECIPE)" >&2; exit 2; }
-RECIPE="$(cd "$(dirname "$RECIPE")" && pwd)/$(basename "$RECIPE")"
-SHARED_ROOT="$(cd "$(dirname "$RECIPE")/../.." && pwd)"   # the folder that holds shared/ (and .mirror/)
+RECIPE="$(cd -P "$(dirname "$RECIPE")" && pwd -P)/$(basename "$RECIPE")"
+SHARED_ROOT="$(cd -P "$(dirname "$RECIPE")/../.." && pwd -P)"   # the folder holding shared/ (symlinks resolved) and .mirror/
 MIRROR="${TUNNELNAV_SITL_MIRROR:-$SHARED_ROOT/.mirror}"
 SITL="${TUNNELNAV_SITL_DIR:-${XDG_CACHE_HOME:-$HOME/.cache}/tunnelnav/sitl}"
 WANT="${*:-px4 ardupilot}"
@@ -57,8 +57,10 @@ declare -A BIN=([px4]="$SITL/PX4-Autopilot/build/px4_sitl_nofft/bin/px4"
 declare -A SRC=([px4]="$SITL/PX4-Autopilot" [ardupilot]="$SITL/ardupilot")
 
 mkdir -p "$SITL"
-SITL="$(cd "$SITL" && pwd)"
-case "$SITL/" in "$REPO"/*) echo "make sitl: TUNNELNAV_SITL_DIR=$SITL is inside the checkout" >&2; exit 2 ;; esac
+SITL="$(cd -P "$SITL" && pwd -P)"
+case "$SITL/" in "$(cd -P "$REPO" && pwd -P)"/*) echo "make sitl: TUNNELNAV_SITL_DIR=$SITL is inside the checkout" >&2; exit 2 ;; esac
+exec 9>"$SITL/.make-sitl.lock"
+flock -n 9 || { echo "make sitl: another make sitl is building in $SITL" >&2; exit 4; }
 steps=()
 for ap in $WANT; do
   case "$ap" in
@@ -86,7 +88,7 @@ if [ ${#steps[@]} -eq 0 ] && [ -z "${need_scripts:-}" ]; then
   say "nothing to build in $SITL"; exit 0
 fi
 
-log="$SITL/build.log"
+log="$SITL/make-sitl.log"
 say "building ${steps[*]:-run scripts} into $SITL from $MIRROR (log $log; PX4 ~6 min, ArduCopter ~17 min on 2 cores)"
 run_steps=()
 [ ${#steps[@]} -gt 0 ] && run_steps=(deps venv "${steps[@]}")
