@@ -4,12 +4,11 @@
   lost, control_node stops commanding, and after ``link_lost_grace`` the run ends with exit 5;
 - a stale pose (PX4: its LOCAL_POSITION_NED stream stopped from its own shell, the link and the other
   streams up): control_node's FAILSAFE_LAND asks the autopilot to land, it lands and disarms, exit 1;
-- arming refused (ArduCopter: vision-only EKF3 configuration from boot and no vision pose sent): the
-  autopilot says why, the mission never takes off, exit 5 with its reason. PX4 v1.16 does NOT refuse
-  in the same configuration (GPS off, EKF2 on vision only, from boot): its first arming request is
-  denied ("Resolve system health failures first"), the retry is accepted in OFFBOARD with
-  ``estimator_ok: false`` throughout, and it flies without a position (docs/autopilots.md); catching
-  that is the stack's job (control_node arming only on ``estimator_ok``), not done yet."""
+- arming refused (a battery below the autopilot's arming minimum: PX4 ``COM_ARM_BAT_MIN``, commander_params.c;
+  ArduCopter ``BATT_ARM_VOLT``, AP_BattMonitor_Params.cpp): the autopilot says why, the mission never
+  takes off, exit 5 with its reason. (A vision-only configuration without vision is no such test: PX4
+  v1.16 arms for offboard attitude without a position, ArduCopter sends no pose, so the preflight never
+  ends; docs/autopilots.md.)"""
 
 from __future__ import annotations
 
@@ -17,9 +16,9 @@ import re
 import time
 
 import pytest
-from sitl_support import VISION
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_an_autopilot_killed_in_flight_is_a_lost_link_and_the_run_exits_5(tmp_path, sitl, autopilot):
@@ -32,7 +31,9 @@ def test_an_autopilot_killed_in_flight_is_a_lost_link_and_the_run_exits_5(tmp_pa
     code = demo.finish(timeout=120)
     out = demo.output()
     bridge_log = (demo.run_dir / "logs" / "mavlink_bridge_node.log").read_text()
-    assert re.search(r"link LOST: no message from the FCU for [0-9.]+ s", bridge_log), bridge_log[-3000:]
+    # UDP (PX4): the silence; TCP (ArduCopter): the connection reset or closed
+    lost = re.search(r"link LOST: (no message from the FCU for [0-9.]+ s|port failed: )", bridge_log)
+    assert lost, bridge_log[-3000:]
     assert code == 5, out
     assert "FCU link lost in flight for 3 s: the autopilot's own offboard-loss failsafe" in out, out
     phases = demo.phases()
@@ -53,11 +54,16 @@ def test_a_stale_pose_lands_px4_through_the_failsafe(tmp_path, sitl):
     assert code == 1 and "mission complete: landed, disarmed" in out, out
 
 
-def test_arming_refused_without_a_position_stops_the_run_with_the_reason(tmp_path, sitl):
-    ap = sitl("ardupilot", VISION["ardupilot"], ready=False)
+#: A battery below the arming minimum (PX4 SIH's reads ~97 %, ArduPilot SITL's ~12.6 V).
+LOW_BATTERY = {"px4": {"COM_ARM_BAT_MIN": 0.999}, "ardupilot": {"BATT_ARM_VOLT": 20.0}}
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_arming_refused_stops_the_run_with_the_autopilots_reason(tmp_path, sitl, autopilot):
+    ap = sitl(autopilot, LOW_BATTERY[autopilot], ready=False)
     demo = ap.demo(tmp_path / "refused", "control_node.arming_timeout=8")
-    code = demo.finish(timeout=240)
+    code = demo.finish(timeout=300)
     out = demo.output()
     assert code == 5, out
-    assert "the flight controller did not arm" in out, out
+    assert "the flight controller did not arm" in out and "bat" in out.lower(), out
     assert "TAKEOFF" not in demo.phases(), demo.phases()

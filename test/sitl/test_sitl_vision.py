@@ -27,7 +27,9 @@ ESTIMATE_MAX_M = 1.0
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_vision_only_the_autopilot_follows_our_pose_through_the_tunnel(tmp_path, sitl, autopilot):
     ap = sitl(autopilot, VISION[autopilot], ready=False)
-    demo = ap.demo(tmp_path / "vision", world="lab2", vision=True)
+    # ArduCopter's arming checks ("Gyros inconsistent" while its IMUs settle) outlast control_node's 10 s of
+    # arming when the vision pose makes the stack ready within seconds of boot: it keeps asking for 60 s
+    demo = ap.demo(tmp_path / "vision", "control_node.arming_timeout=60", world="lab2", vision=True)
     code = demo.finish(timeout=420)
     out = demo.output()
     assert code == 0 and "mission complete: landed, disarmed" in out, \
