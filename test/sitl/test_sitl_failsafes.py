@@ -4,11 +4,12 @@
   lost, control_node stops commanding, and after ``link_lost_grace`` the run ends with exit 5;
 - a stale pose (PX4: its LOCAL_POSITION_NED stream stopped from its own shell, the link and the other
   streams up): control_node's FAILSAFE_LAND asks the autopilot to land, it lands and disarms, exit 1;
-- arming refused (a battery below the autopilot's arming minimum: PX4 ``COM_ARM_BAT_MIN``, commander_params.c;
-  ArduCopter ``BATT_ARM_VOLT``, AP_BattMonitor_Params.cpp): the autopilot says why, the mission never
-  takes off, exit 5 with its reason. (A vision-only configuration without vision is no such test: PX4
-  v1.16 arms for offboard attitude without a position, ArduCopter sends no pose, so the preflight never
-  ends; docs/autopilots.md.)"""
+- arming refused (ArduCopter: a battery below ``BATT_ARM_VOLT``, AP_BattMonitor_Params.cpp): the autopilot
+  says why ("PreArm: Battery 1 below minimum arming voltage"), the mission never takes off, exit 5 with
+  the reason. PX4 v1.16 refused nothing the stack could see: with ``COM_ARM_BAT_MIN`` 0.999 its checks
+  log "Low battery" and the arm command is accepted; with GPS off and EKF2 on vision and no vision, the
+  arm request before OFFBOARD is denied and the one in OFFBOARD (attitude: no position needed) accepted
+  (docs/autopilots.md)."""
 
 from __future__ import annotations
 
@@ -54,13 +55,12 @@ def test_a_stale_pose_lands_px4_through_the_failsafe(tmp_path, sitl):
     assert code == 1 and "mission complete: landed, disarmed" in out, out
 
 
-#: A battery below the arming minimum (PX4 SIH's reads ~97 %, ArduPilot SITL's ~12.6 V).
-LOW_BATTERY = {"px4": {"COM_ARM_BAT_MIN": 0.999}, "ardupilot": {"BATT_ARM_VOLT": 20.0}}
+#: A battery below the arming minimum (ArduPilot SITL's reads ~12.6 V).
+LOW_BATTERY = {"BATT_ARM_VOLT": 20.0}
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_arming_refused_stops_the_run_with_the_autopilots_reason(tmp_path, sitl, autopilot):
-    ap = sitl(autopilot, LOW_BATTERY[autopilot], ready=False)
+def test_arming_refused_stops_the_run_with_the_autopilots_reason(tmp_path, sitl):
+    ap = sitl("ardupilot", LOW_BATTERY, ready=False)
     demo = ap.demo(tmp_path / "refused", "control_node.arming_timeout=8")
     code = demo.finish(timeout=300)
     out = demo.output()
