@@ -295,23 +295,15 @@ def step8_clear_path(cloud: WsSource, c: np.ndarray, g1: np.ndarray, g2: np.ndar
       again), must be clear: pushes off the nearest point at the worst sample (d_safe - d + push_margin, up to
       ``tries``), then, when they end between two obstacles, :func:`search_clear_offset` up to
       ``search_reach`` around the estimate; else the cycle has no estimate.
-    - The whole path, on to G2, should be: clutter across the axis farther ahead is passed by the
-      nearest clear shift within ``search_reach`` while there is room to go round (a near path
-      that is clear is kept when there is none)."""
+    - Clutter farther along the path is met by the cycles that come nearer to it. (Shifting the
+      estimate off clutter 2-5 m ahead as well drifted the vehicle toward the mine's walls.)"""
     near_g1, end = _path_start(c, g1, g2, lookahead)
-    truncated = not (np.array_equal(near_g1, g1) and np.array_equal(end, g2))
     shift, clear = _pushed_clear(cloud, c, near_g1, end, d_safe, push_margin, spacing, tries)
     if not clear:
         offset = _searched(cloud, c, near_g1, end, d_safe, spacing, search_reach) if search_reach > 0 else None
         if offset is None:
             return g1 + shift, g2 + shift, bool(np.any(shift)), False
         shift = offset
-    if search_reach > 0 and truncated:
-        _, far_clear = _pushed_clear(cloud, c, g1 + shift, g2 + shift, d_safe, push_margin, spacing, 0)
-        if not far_clear:
-            offset = _searched(cloud, c, g1, g2, d_safe, spacing, search_reach)
-            if offset is not None:
-                shift = offset
     return g1 + shift, g2 + shift, bool(np.any(shift)), True
 
 
