@@ -24,8 +24,8 @@ from tunnel_common.allocator import keep_large_blocks_in_the_heap
 from tunnel_common.errors import InputError
 
 #: Sub-commands and their modules, in the order ``tunnelnav --help`` lists them.
-COMMANDS = {name: f"tunnel_bringup.commands.{name}" for name in ("demo", "sim", "perceive", "replay", "fly")} | {
-    "bench": "tunnel_bench.command"}
+COMMANDS = {name: f"tunnel_bringup.commands.{name}"
+            for name in ("demo", "sim", "campaign", "perceive", "replay", "fly")} | {"bench": "tunnel_bench.command"}
 
 
 class LazyChoices:
