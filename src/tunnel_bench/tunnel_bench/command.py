@@ -21,7 +21,8 @@ HELP = "print performance figures (never asserted): step costs, latencies, rates
 
 #: Modules whose ``BENCHES`` are collected, in print order.
 BENCH_MODULES = ("tunnel_bench.kinematic", "tunnel_bench.perception", "tunnel_bench.local_map", "tunnel_bench.control",
-                 "tunnel_bench.mavlink", "tunnel_bench.bags", "tunnel_bench.graph", "tunnel_bench.flights")
+                 "tunnel_bench.mavlink", "tunnel_bench.bags", "tunnel_bench.graph", "tunnel_bench.flights",
+                 "tunnel_bench.campaign")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

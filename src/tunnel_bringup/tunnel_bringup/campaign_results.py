@@ -74,17 +74,21 @@ class CampaignFolder:
             f.flush()
             os.fsync(f.fileno())
 
-    def read_rows(self) -> list[dict[str, str]]:
-        """The recorded rows (strings), one per run id (the last if a run was recorded twice)."""
+    def all_rows(self) -> list[dict[str, str]]:
+        """Every recorded row (strings), as in the file."""
         with open(self.results, newline="") as f:
             rows = list(csv.DictReader(f))
         if rows and list(rows[0]) != list(COLUMNS):
             raise InputError(f"{self.results} has other columns than this version writes: start a new --out")
-        return list({r["run_id"]: r for r in rows}.values())
+        return rows
+
+    def read_rows(self) -> list[dict[str, str]]:
+        """The recorded rows, one per run id (the last if a run was recorded twice)."""
+        return list({r["run_id"]: r for r in self.all_rows()}.values())
 
     def sort(self) -> None:
         """Rewrite results.csv in run order (the campaign's end; appended in finishing order)."""
-        rows = sorted(self.read_rows(), key=lambda r: r["run_id"])
+        rows = sorted(self.all_rows(), key=lambda r: r["run_id"])
         tmp = self.results.with_suffix(".csv.partial")
         with open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(COLUMNS), lineterminator="\n")

@@ -58,6 +58,10 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     if args.resume and args.out is None:
         raise InputError("--resume needs the --out of the campaign to finish")
+    if args.address is not None:
+        from tunnel_bringup.campaign_engine import check_address
+
+        check_address(args.address)  # before any output: an unreachable cluster is one line
     spec = make_spec(args.runs, args.families, args.model, args.param, args.sweep, args.seed, args.duration)
     runs = plan_runs(spec)
     out = args.out or repo_root() / "runs" / f"campaign-{time.strftime('%Y%m%d-%H%M%S')}"
