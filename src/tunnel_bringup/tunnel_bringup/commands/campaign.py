@@ -43,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default runs/campaign-<time>)")
     p.add_argument("--resume", action="store_true", help="finish the campaign in --out: recorded runs are not "
                    "flown again")
+    p.add_argument("--report", action="store_true", help="only write summary.json, the plots and the table of the "
+                   "rows --out holds so far (fly nothing; the campaign may still be running)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
@@ -56,8 +58,16 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be a positive integer, got {args.workers}")
     if not args.timeout > 0:
         raise InputError(f"--timeout must be a positive number of seconds, got {args.timeout}")
-    if args.resume and args.out is None:
-        raise InputError("--resume needs the --out of the campaign to finish")
+    if (args.resume or args.report) and args.out is None:
+        raise InputError(f"--{'resume' if args.resume else 'report'} needs the --out of the campaign")
+    if args.report:
+        import json
+
+        folder = CampaignFolder(args.out)
+        options = args.out / "campaign.json"
+        if not folder.results.is_file() or not options.is_file():
+            raise InputError(f"{args.out} holds no campaign (no results.csv and campaign.json)")
+        return _finish(folder, json.loads(options.read_text()), plots=not args.no_plots, sort=False)
     if args.address is not None:
         from tunnel_bringup.campaign_engine import check_address
 
@@ -87,11 +97,12 @@ def run(args: argparse.Namespace) -> int:
     return _finish(folder, spec.as_dict(), plots=not args.no_plots)
 
 
-def _finish(folder, options: dict, plots: bool) -> int:
+def _finish(folder, options: dict, plots: bool, sort: bool = True) -> int:
     from tunnel_bringup.campaign_stats import markdown_table, summarize, write_plots
     from tunnel_sim.outputs import write_json
 
-    folder.sort()
+    if sort:
+        folder.sort()
     rows = folder.read_rows()
     summary = summarize(rows, options)
     write_json(folder.root / "summary.json", summary)
