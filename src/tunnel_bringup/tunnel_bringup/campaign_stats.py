@@ -110,8 +110,8 @@ def _binned_rate(x: np.ndarray, ok: np.ndarray, edges: np.ndarray) -> tuple[np.n
         ci = wilson_interval(k, n)
         centres.append((a + b) / 2)
         rate.append(k / n)
-        lo.append(k / n - ci[0])
-        hi.append(ci[1] - k / n)
+        lo.append(max(k / n - ci[0], 0.0))  # >= 0: the interval holds k / n up to rounding
+        hi.append(max(ci[1] - k / n, 0.0))
         counts.append(n)
     return np.array(centres), np.array(rate), np.array([lo, hi]), np.array(counts)
 
