@@ -135,6 +135,29 @@ def test_hung_flights_are_retried_once_then_recorded_as_errors(tmp_path):
     assert json.loads((out / "summary.json").read_text())["errors"] == 2
 
 
+#: a one-node Ray cluster on 127.0.0.1 (as the campaign starts its own), alive until stdin closes
+HEAD = """import sys
+from tunnel_bringup.campaign_engine import ray_session
+with ray_session(1) as (ray, _):
+    print(ray.get_runtime_context().gcs_address, flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_campaign_on_an_existing_cluster(tmp_path):
+    head = subprocess.Popen([sys.executable, "-c", HEAD], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        address = head.stdout.readline().strip()  # a line: the head prints its address or exits
+        assert address.startswith("127.0.0.1:"), address
+        proc = run_cli("campaign", "--runs", "2", "--address", address, "--out", str(tmp_path / "a"), *SMALL)
+        assert proc.returncode == 0, proc.stderr
+        assert "Ray up in" in proc.stderr and f"with 1 CPUs at {address}" in proc.stderr
+        assert [r["status"] for r in _rows(tmp_path / "a")] == ["ok", "ok"]
+    finally:
+        head.stdin.close()
+        head.wait(timeout=60)
+
+
 @pytest.mark.parametrize("args, message", [
     (("--families", "pipe,tube"), "unknown world family 'tube'"),
     (("--sweep", "v="), "--sweep v has no values"),

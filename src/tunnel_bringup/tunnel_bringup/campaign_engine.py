@@ -62,7 +62,8 @@ def check_address(address: str, timeout_s: float = 3.0) -> None:
 @contextmanager
 def ray_session(workers: int | None = None, address: str | None = None):
     """Ray started locally with ``workers`` CPUs (default: all cores) on 127.0.0.1, or connected to
-    the cluster at ``address``; yields (ray module, EngineStats with the start-up cost and CPUs)."""
+    the cluster at ``address`` (one on 127.0.0.1 of this machine too); yields (ray module,
+    EngineStats with the start-up cost and CPUs)."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     stats = EngineStats()
@@ -74,7 +75,11 @@ def ray_session(workers: int | None = None, address: str | None = None):
     import ray
 
     try:
-        if address is not None:
+        if address is not None and _host(address) in ("127.0.0.1", "localhost"):
+            with _loopback_node_address():  # a cluster on this machine's loopback (as the local one)
+                ray.init(address=address, _node_ip_address=LOOPBACK, logging_level=logging.ERROR,
+                         log_to_driver=False)
+        elif address is not None:
             ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
         else:
             cpus = workers or os.cpu_count() or 1
@@ -104,6 +109,10 @@ def _loopback_node_address():
         yield
     finally:
         services.resolve_ip_for_localhost = saved
+
+
+def _host(address: str) -> str:
+    return address.split("://", 1)[-1].rpartition(":")[0]
 
 
 def _keep(host: str) -> str:
