@@ -194,7 +194,10 @@ def write_plots(out: Path, rows: list[dict[str, str]], title: str) -> list[Path]
     paths = [out / "success_vs_size.png", out / "success_vs_bend.png", out / "success_vs_noise.png",
              out / "clearance.png"]
     _rate_plot(paths[0], rows, "size_m", "tunnel size: drift width / pipe diameter (m)", title, bins=6)
-    _rate_plot(paths[1], rows, "bend_angle_deg", "bend angle (deg; 0: straight families)", title, bins=6)
+    from tunnel_sim.procedural import FAMILIES
+
+    bent = [r for r in rows if "bend_angle" in FAMILIES.get(r["family"], {})]  # the others are straight
+    _rate_plot(paths[1], bent, "bend_angle_deg", "bend angle (deg; the families with a bend)", title, bins=6)
     _rate_plot(paths[2], rows, "noise_m", "sensing noise sigma (m)", title, bins=5, categorical=True)
     radius = _vehicle_radius(rows)
     _clearance_plot(paths[3], rows, title, radius)
