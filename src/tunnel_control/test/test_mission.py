@@ -67,16 +67,6 @@ def test_preflight_waits_for_every_check_and_the_offboard_lead():
     assert m.track(healthy(0.0, **on_ground)) == Track.IDLE
 
 
-def test_no_arming_while_the_flight_controller_reports_its_estimator_unhealthy():
-    """PX4 arms for offboard attitude control with no position estimate: TunnelNav does not ask it."""
-    on_ground = dict(armed=False, offboard=False, fcu_landed=True)
-    for value, params, arms in ((False, {}, False), (None, {}, True), (True, {}, True),
-                                (False, {"require_estimator": False}, True)):
-        m = Mission({"preflight_settle": 0.5, "offboard_lead": 0.5, **params})
-        states = [m.update(healthy(k * 0.01, estimator_ok=value, **on_ground)).state for k in range(300)]
-        assert (S.ARMING in states) is arms, (value, params)
-
-
 def test_arming_retries_then_times_out():
     m, t = fly_to(S.ARMING, arming_retry=1.0, arming_timeout=3.0)
     requests = []

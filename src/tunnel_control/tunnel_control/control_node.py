@@ -188,10 +188,9 @@ class ControlNode(Node):
 
     def _on_vehicle_state(self, msg: DiagnosticStatus) -> None:
         kv = {k.key: k.value.strip().lower() for k in msg.values}
-        tri = {"true": True, "false": False}
+        landed = {"true": True, "false": False}.get(kv.get("landed", "unknown"))
         self.core.on_vehicle_state(kv.get("armed") == "true", kv.get("offboard") == "true",
-                                   kv.get("link") == "up", tri.get(kv.get("landed", "unknown")),
-                                   tri.get(kv.get("estimator_ok", "unknown")))
+                                   kv.get("link") == "up", landed)
 
     def _srv_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.core.request_start()

@@ -95,9 +95,6 @@ MISSION_PARAMS = ParamSet(
               greater_than=0.0),
         Param("offboard_lead", 1.0, "stream setpoints this long before requesting offboard (PX4 rule)", "s",
               at_least=0.0),
-        Param("require_estimator", True, "arm only while the flight controller reports its estimator healthy (PX4 "
-              "ESTIMATOR_STATUS, ArduPilot EKF_STATUS_REPORT; not reported: not checked): PX4 arms for offboard "
-              "attitude control with no position at all"),
         Param("preflight_settle", 1.0, "the checks must hold this long before arming", "s", at_least=0.0),
         Param("arming_retry", 1.0, "repeat an unanswered arm / offboard / disarm request after this long", "s",
               greater_than=0.0),
@@ -133,7 +130,6 @@ class MissionInputs:
     armed: bool = False
     offboard: bool = False
     fcu_landed: bool | None = None  # the FCU's land detector (None = unknown)
-    estimator_ok: bool | None = None  # the FCU's estimator healthy (None = not reported)
     terminated_t: float | None = None  # last rising edge of perception's terminated flag
     streaming_since: float | None = None  # setpoints published without a gap since then
     takeoff_done: bool = False  # at the takeoff altitude, settled
@@ -285,8 +281,7 @@ class Mission:
             if inp.start:
                 self._started = True
             ok = (cloud_age <= p["cloud_hold_timeout"] and pose_ok and inp.link_up
-                  and (p["autostart"] or self._started)
-                  and not (p["require_estimator"] and inp.estimator_ok is False))
+                  and (p["autostart"] or self._started))
             self._checks_since = (self._checks_since if self._checks_since is not None else t) if ok else None
             streamed = inp.streaming_since is not None and t - inp.streaming_since >= p["offboard_lead"]
             if ok and streamed and t - self._checks_since >= p["preflight_settle"]:
