@@ -604,9 +604,12 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     oriented_normals(cloud, nb, np.zeros(3))
     mean_normal_near(cloud, np.ascontiguousarray(cloud[1]), 3, 3, np.zeros(3))
     nearest_distances(cloud, np.ascontiguousarray(cloud[:2]))
-    near_segments(cloud, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
-    sector_mean(cloud, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36)
-    largest_empty_run(cloud, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
+    frozen = cloud.copy()
+    frozen.flags.writeable = False  # the local map's W_s and its sections may be read-only views
+    for pts in (cloud, frozen):
+        near_segments(pts, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
+        sector_mean(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36)
+        largest_empty_run(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)
