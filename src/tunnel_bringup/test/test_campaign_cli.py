@@ -16,6 +16,10 @@ import pytest
 
 from tunnelnav_testing import run_cli
 
+# Ray's servers and two flying workers load both cores: never beside the ROS-graph flights, whose
+# nodes must keep their heartbeats (the external-autopilot flight failed safe next to them)
+pytestmark = pytest.mark.xdist_group("graph")
+
 #: small tunnels, short flights: 4 flights in a few seconds of CPU
 SMALL = ("--families", "pipe,clutter", "--param", "world.length=8", "--duration", "25", "--no-plots")
 
