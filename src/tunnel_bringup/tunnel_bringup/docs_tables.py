@@ -296,6 +296,7 @@ TOPIC_MEANINGS: dict[str, str] = {
     "/perception/axis": "G1 in base_link at the cloud's stamp, x axis toward G2; only when valid",
     "/perception/terminated": "true once the step-9 counter reached k or an open space ends the mission (stays true)",
     "/perception/junction": "the junction policy's state when it changes: tunnel, junction (M3 straight on), "
+                            "bend (a junction whose straight corridor met a wall: its sections are followed), "
                             "approach / turn (into the route's branch), open (an open space ends the mission)",
     "/perception/route": "in: the routes of the next junctions, e.g. `left` or `straight right` (replaces the `route` "
                          "parameter)",

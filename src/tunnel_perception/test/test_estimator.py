@@ -211,3 +211,19 @@ def test_the_path_is_checked_only_lookahead_metres_ahead():
     assert clear
     *_, clear = step8_clear_path(StaticCloud(W), c, far1, far2, 0.45, 0.1, 0.05, tries=0, lookahead=2.5)
     assert not clear
+
+
+def test_centroids_selected_beyond_a_wall_give_way_to_the_sections_own():
+    """A junction's straight corridor that runs into a wall (a sharp bend taken for a junction): the
+    selected points lie outside the pipe, far from every point, so each is "valid", but the path to
+    them crosses the wall. Steps 5-8 then run on step 4's own centroids, and the result says so."""
+    W = voxel_downsample(_pipe(), 0.05)
+    X = np.array([1.0, 0.0, 0.0])
+    beyond = AxisEstimator().estimate_cloud(W, X, select=lambda sec, g: g + np.array([0.0, 3.0, 0.0]))
+    assert beyond.valid and beyond.corridor_closed
+    assert np.hypot(beyond.g1[1] - 0.2, beyond.g1[2] + 0.1) < 0.05  # on the pipe's axis
+    inside = AxisEstimator().estimate_cloud(W, X, select=lambda sec, g: g + np.array([0.0, 0.1, 0.0]))
+    assert inside.valid and not inside.corridor_closed
+    assert inside.g1[1] == pytest.approx(0.3, abs=0.05)  # the selection, its path clear
+    plain = AxisEstimator().estimate_cloud(W, X)
+    assert plain.valid and not plain.corridor_closed

@@ -192,3 +192,26 @@ def test_the_probe_sections_reach_past_the_gate():
     reach = route.probe_range(1.75, 0.1)
     assert reach == pytest.approx(math.hypot(1.85, PROBE_REACH * 4.4))
     assert reach > math.hypot(1.85, 4.4) + 1.0  # a branch wall a metre beyond the gate is in them
+
+
+def test_a_junction_whose_straight_corridor_is_closed_is_a_bend():
+    """The sections' own centroids are followed once the corridor met a wall (core: the estimate said
+    corridor_closed): no corridor selection, the reference line follows them, and the queued route
+    is given back for the next junction; a junction with a pending turn keeps its route."""
+    world = t_junction(centre_x=4.0)
+    p = policy(route=["straight", "left"])
+    fly(p, world, np.arange(0.0, 3.6, 0.1))
+    assert p.state.mode == "junction" and p.queue == ["left"] and p.state.junctions == 1
+    p.corridor_closed()
+    assert p.state.mode == "bend" and p.queue == ["straight", "left"] and p.state.junctions == 0
+    sec, g = sections(world, np.array([3.6, 0.0, 0.0]))
+    np.testing.assert_array_equal(p.select(sec, g, 5), g)
+    before = p.reference[1].copy()
+    p.begin(EYE, np.array([3.7, 0.0, 0.0]), 3.7, 1.0)
+    p.accept(np.array([1.0, 0.5, 0.0]), np.array([1.5, 1.2, 0.0]))  # the sections lead to the left
+    assert p.reference[1][1] > before[1] + 0.01  # the reference follows them
+    turning = policy(route=["left"])
+    fly(turning, world, np.arange(0.0, 3.0, 0.1))
+    assert turning.state.mode == "approach"
+    turning.corridor_closed()
+    assert turning.state.mode == "approach" and turning.state.route == "left" and turning.state.junctions == 1

@@ -349,6 +349,8 @@ class PerceptionCore:
                                                    geometry=self.sizer.fixed(), select=select)
         route_state = self.route.state if select is not None else None
         if select is not None:
+            if result.corridor_closed:
+                self.route.corridor_closed()
             self.route.accept(result.g1, result.g2)
         in_junction = route_state is not None and route_state.mode != "tunnel"
         self.sizer.update(result.section_points, result.section_labels, self.p["min_section_points"],

@@ -16,6 +16,9 @@ share the primitives here:
   line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
   than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
   chamber) is replaced by the line's own point in that plane (:func:`line_plane_intersection`);
+- a straight corridor whose path meets a wall (step 8 finds none clear: a mitred bend's far wall
+  looked like a branch) makes the junction a *bend* (:meth:`RoutePolicy.corridor_closed`): the
+  sections' own centroids are followed;
 - M3 ends once the sections have been narrow over ``junction_exit`` (tunnel radii of travel);
 - a junction longer than ``junction_max_length`` radii, or corridors without a surrounding wall
   over ``open_length`` radii, is an open space: the mission ends (as step 9 does).
@@ -195,7 +198,8 @@ def largest_gap(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bi
 class RouteState:
     """What the policy is doing (for the junction topic and the status)."""
 
-    mode: str  # "tunnel", "junction" (M3 straight), "approach" (M3, a turn pending), "turn", "open"
+    mode: str  # "tunnel", "junction" (M3 straight), "bend" (its corridor closed), "approach" (M3, a turn
+    # pending), "turn", "open"
     route: str  # what is done at the current (or the next) junction
     junctions: int  # junctions met so far
     openings: tuple[str, ...] = ()  # sides of the current junction with a branch: "left", "right"
@@ -217,6 +221,8 @@ class _Junction:
     sums: dict[str, np.ndarray] = field(default_factory=dict)  # side -> sum of its wide points so far (map)
     counts: dict[str, int] = field(default_factory=dict)
     near: set[str] = field(default_factory=set)  # sides with wide points in this cycle's nearest section
+    queued: bool = False  # the route came from the queue (a bend gives it back)
+    closed: bool = False  # the straight corridor met a wall: a bend, the tunnel's own sections are followed
 
     @property
     def openings(self) -> dict[str, np.ndarray]:
@@ -278,7 +284,7 @@ class RoutePolicy:
         elif self.turn is not None:
             mode = "turn"
         elif j is not None:
-            mode = "approach" if j.route != "straight" else "junction"
+            mode = "approach" if j.route != "straight" else "bend" if j.closed else "junction"
         else:
             mode = "tunnel"
         route = j.route if j is not None else (self.queue[0] if self.queue else "straight")
@@ -332,7 +338,7 @@ class RoutePolicy:
         centroids g, both in base_link: in a junction (straight on) the corridor's (mode M3)."""
         if not self.p["junctions"] or self.reference is None or self.ended:
             return g
-        if self.junction is None or self.turn is not None:
+        if self.junction is None or self.turn is not None or self.junction.closed:
             return g
         point, direction, gate = self._lines()
         return self._corridor(sec, point, direction, gate, min_points)
@@ -350,7 +356,8 @@ class RoutePolicy:
                 self.turn = None  # flying along the branch: it is the tunnel now
                 self.reference = (g1m, dm)
             return
-        if self.junction is not None or self._wide_ahead:
+        closed = self.junction is not None and self.junction.closed
+        if not closed and (self.junction is not None or self._wide_ahead):
             return
         if self.reference is None:
             self.reference = (g1m, dm)
@@ -360,6 +367,22 @@ class RoutePolicy:
         self._ref_s = self._s
         if angle_between(dm, self.reference[1]) < math.pi / 2:
             self.reference = (g1m, unit((1 - a) * self.reference[1] + a * dm))
+
+    def corridor_closed(self) -> None:
+        """This cycle's straight corridor met a wall (step 8 found no clear path along it, and the
+        estimate came from the sections' own centroids): there is no way on straight, so the
+        "junction" is a sharp bend (its corner's far wall is what looked wide). Its sections are
+        followed, the reference line follows them, and a straight-on route from the queue is given
+        back for the next junction. A pending turn keeps its route."""
+        j = self.junction
+        if j is None or j.closed or self.turn is not None:
+            return
+        j.closed = True
+        j.open_since = None  # its corridors are no longer looked at
+        if j.route == "straight":
+            self.count -= 1
+            if j.queued:
+                self.queue.insert(0, "straight")
 
     def seed(self, R: np.ndarray, t: np.ndarray, forward_body: np.ndarray) -> None:
         """Before the first estimate: the reference line through the vehicle along ``forward_body``."""
@@ -379,8 +402,9 @@ class RoutePolicy:
         j = self.junction
         if wide and j is None:
             self.count += 1
-            route = self.queue.pop(0) if self.queue else "straight"
-            j = self.junction = _Junction(route, s)
+            queued = bool(self.queue)
+            route = self.queue.pop(0) if queued else "straight"
+            j = self.junction = _Junction(route, s, queued=queued)
         if j is None:
             return
         j.near = set()

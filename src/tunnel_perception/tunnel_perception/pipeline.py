@@ -151,6 +151,7 @@ class AxisResult:
     gravity_centres: dict[str, np.ndarray | None] = field(default_factory=dict)  # simple: ga, gb, gc, gd
     n_points: int = 0  # points of W_s
     latency_s: float = 0.0
+    corridor_closed: bool = False  # robust: the route's corridor was blocked, step 4's own centroids used
 
     @property
     def n_valid(self) -> int:
@@ -288,7 +289,7 @@ class AxisEstimator:
             rob = robust_axis(source, self.c, F, p, normals_for, select)
             g1, g2 = rob.g1, rob.g2
             extra = {"candidates": rob.candidates, "section_points": rob.sections.points,
-                     "section_labels": rob.sections.labels}
+                     "section_labels": rob.sections.labels, "corridor_closed": rob.corridor_closed}
             # a blocked path counts as no estimate for step 9: a tunnel blocked ahead ends the mission
             n_valid = 0 if rob.path_blocked else sum(1 for x in rob.candidates if x.valid)
             adjusted = rob.adjusted_used

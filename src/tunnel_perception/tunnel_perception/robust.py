@@ -50,6 +50,7 @@ class RobustOutcome:
     g2: np.ndarray | None
     adjusted_used: bool  # G1 or G2 comes from step 6 (or was moved off clutter beside the path)
     path_blocked: bool = False  # step 8 found two points but no clear path to them
+    corridor_closed: bool = False  # the selected centroids' path was blocked: these are step 4's own
 
 
 def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Sequence[float] = ()) -> np.ndarray:
@@ -344,13 +345,28 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     """Steps 2-8. W_s is read from ``cloud`` after asking it for the regions each step uses:
     the slabs (steps 3-4), the neighbourhoods of the centroids (steps 5-6) and of the adjusted
     points (step 7). ``normals_for(index)`` gives step 6's mean normal near a point of W_s;
-    ``select`` may replace step 4's centroids (junctions) before steps 5-8 validate them."""
+    ``select`` may replace step 4's centroids (junctions) before steps 5-8 validate them. When the
+    path to the selected ones is blocked (a junction's straight corridor that meets a wall: a
+    sharp bend taken for a junction), steps 5-8 run again on step 4's own centroids and the
+    outcome says ``corridor_closed``."""
     D = step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"])
     cloud.add_slabs(F, D, p["epsilon"])
     sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"],
                                    p.get("centroid", "points"))
-    if select is not None:
-        g = select(sections, g)
+    if select is None:
+        return steps5_8(cloud, sections, g, c, p, normals_for)
+    chosen = select(sections, g)
+    out = steps5_8(cloud, sections, chosen, c, p, normals_for)
+    if out.path_blocked and not np.array_equal(chosen, g, equal_nan=True):
+        out = steps5_8(cloud, sections, g, c, p, normals_for)
+        out.corridor_closed = True
+    return out
+
+
+def steps5_8(cloud: WsSource, sections: Sections, g: np.ndarray, c: np.ndarray, p: dict,
+             normals_for: Callable[[BruteForceIndex], MeanNormalFn]) -> RobustOutcome:
+    """Steps 5-8 on the centroids g (N, 3; NaN: none) of the sections: validate, adjust, pick G1
+    and G2, and keep the path to them clear."""
     present = np.flatnonzero(np.isfinite(g[:, 0]))
     candidates: list[Candidate] = []
     if present.size:
