@@ -77,3 +77,15 @@ def test_cross_is_numpys():
     for a, b in rng.normal(size=(20, 2, 3)):
         assert np.allclose(g.cross(a, b), np.cross(a, b))
     assert np.array_equal(g.cross([1, 0, 0], (0, 1, 0)), [0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("direction", [(1.0, 0.0, 0.0), (0.3, -2.0, 0.5), (0.0, 0.0, 1.0), (0.1, 0.2, -3.0)])
+def test_the_axes_across_a_line_are_orthonormal_and_level_unless_it_is_steep(direction):
+    e1, e2 = g.axes_across(direction)
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    np.testing.assert_allclose([e1 @ e1, e2 @ e2, e1 @ e2, e1 @ d, e2 @ d], [1, 1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(np.cross(e1, e2), d, atol=1e-12)
+    if abs(d[2]) < g.STEEP:
+        assert abs(e1[2]) < 1e-12  # level
+    else:
+        assert abs(e1[0]) < 1e-12  # across x

@@ -32,6 +32,19 @@ def cross(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+#: A line steeper than this (|unit direction . z|) takes its first axis across from x, not from z.
+STEEP = 0.95
+
+
+def axes_across(direction: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit axes across the line along ``direction``, (e1, e2) with e1 x e2 along it: e1 level
+    (direction x z), or direction x x when the line is steeper than :data:`STEEP`. The sections'
+    angles, the junction tests and the path search all measure around a line this way."""
+    d = unit(direction)
+    e1 = unit(cross(d, (0.0, 0.0, 1.0) if abs(float(d[2])) < STEEP else (1.0, 0.0, 0.0)))
+    return e1, cross(d, e1)
+
+
 def angle_between(a: ArrayLike, b: ArrayLike) -> float:
     """Angle in radians between two non-zero vectors, robust near 0 and pi."""
     a = np.asarray(a, dtype=float)

@@ -293,7 +293,7 @@ def test_sector_kernels_bin_by_angle_exactly_as_atan2(bins):
         counts = np.bincount(sector, minlength=bins)
         means = np.stack([np.bincount(sector, weights=pts[:, k], minlength=bins) for k in range(3)], axis=1)
         want = (means[counts > 0] / counts[counts > 0, None]).mean(axis=0)
-        assert np.allclose(kernels.sector_mean(pts, centre, e1, e2, bins), want, atol=1e-9)
+        assert np.allclose(kernels.sector_mean(pts, centre, e1, e2, bins, 0), want, atol=1e-9)
         filled = np.concatenate([counts > 0] * 2)
         runs = [len(r) for r in "".join("x" if f else "." for f in filled).split("x")]
         assert kernels.largest_empty_run(pts, centre, e1, e2, bins) == min(max(runs), bins)
@@ -317,3 +317,27 @@ def test_near_segments_against_numpy():
         want |= np.linalg.norm(pts - a - f[:, None] * (b - a), axis=1) <= 0.4
     got = kernels.near_segments(pts, np.ascontiguousarray(knots[:-1]), np.ascontiguousarray(knots[1:]), 0.4)
     assert np.array_equal(got, want) and want.any() and not want.all()
+
+
+def test_the_angular_centroid_bridges_an_unseen_roof_with_its_chord():
+    """A circle of radius 1 seen without its top 60 deg: the seen sectors alone put the centre
+    ~0.16 m low; their chord across the gap brings it within 0.03 m. A gap wider than max_fill
+    counts as nothing (the seen sectors' mean), as does max_fill 0, and so does a gap to the side
+    (a branch's mouth) or below (a floor: not a roof above the camera's view)."""
+    a = np.radians(np.arange(0.0, 360.0, 0.5))
+    up = np.degrees(np.abs(np.angle(np.exp(1j * (a - np.pi / 2))))) < 30.0
+    ring = np.stack([np.zeros(a.size), np.cos(a), np.sin(a)], axis=1)[~up]
+    e1, e2 = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    centre = np.zeros(3)
+    seen = kernels.sector_mean(ring, centre, e1, e2, 36, 0)
+    bridged = kernels.sector_mean(ring, centre, e1, e2, 36, 9)
+    assert seen[2] < -0.1 and abs(bridged[2]) < 0.03 and abs(bridged[1]) < 0.02
+    narrow = kernels.sector_mean(ring, centre, e1, e2, 36, 3)  # a 60 deg gap is 6 sectors > 3
+    np.testing.assert_allclose(narrow, seen, atol=1e-12)
+    mouth = np.degrees(np.abs(np.angle(np.exp(1j * a)))) < 30.0  # the same gap to the side: a branch
+    side = np.stack([np.zeros(a.size), np.cos(a), np.sin(a)], axis=1)[~mouth]
+    np.testing.assert_allclose(kernels.sector_mean(side, centre, e1, e2, 36, 9),
+                               kernels.sector_mean(side, centre, e1, e2, 36, 0), atol=1e-12)
+    floor = np.stack([np.zeros(a.size), np.cos(a), -np.sin(a)], axis=1)[~up]  # the same gap below
+    np.testing.assert_allclose(kernels.sector_mean(floor, centre, e1, e2, 36, 9),
+                               kernels.sector_mean(floor, centre, e1, e2, 36, 0), atol=1e-12)

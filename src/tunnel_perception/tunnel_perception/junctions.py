@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from tunnel_common.geometry import angle_between, cross, unit
+from tunnel_common.geometry import angle_between, axes_across, cross, unit
 from tunnel_common.params import Param, ParamSet
 from tunnel_perception import kernels
 from tunnel_perception.robust import angular_centroids
@@ -152,19 +152,11 @@ def line_plane_intersection(point: np.ndarray, direction: np.ndarray, origin: np
     return point + (float(np.dot(origin - point, normal)) / denom) * direction
 
 
-def _across(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Axes across the line: e1 level (or across it and x when the line is near vertical), e2."""
-    direction = np.asarray(direction, dtype=float)
-    e1 = unit(cross(direction, UP)) if abs(float(np.dot(direction, UP))) < 0.95 else unit(
-        cross(direction, [1.0, 0.0, 0.0]))
-    return e1, cross(direction, e1)
-
-
 def angles_around(points: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
     """Angle (radians, -pi..pi) of each point around the line (point, direction), from an axis
     across the line and level (or across it and x when the line is near vertical)."""
     rel = np.asarray(points, dtype=float) - point
-    e1, e2 = _across(direction)
+    e1, e2 = axes_across(direction)
     return np.arctan2(rel @ e2, rel @ e1)
 
 
@@ -186,7 +178,7 @@ def largest_gap(points: np.ndarray, point: np.ndarray, direction: np.ndarray, bi
     the roof was never seen, 2 pi without points (compiled: :func:`kernels.largest_empty_run`)."""
     if len(points) == 0:
         return 2 * math.pi
-    e1, e2 = _across(direction)
+    e1, e2 = axes_across(direction)
     run = kernels.largest_empty_run(np.ascontiguousarray(points, dtype=np.float64),
                                     np.asarray(point, dtype=np.float64).reshape(3), e1, e2, bins)
     return run * 2 * math.pi / bins

@@ -364,10 +364,13 @@ def _sector(u, v, bounds, bins):
 
 
 @numba.njit(cache=True, nogil=True)
-def sector_mean(pts, centre, e1, e2, bins):
-    """Step 4's angular centroid, one round: the mean of the mean points of the non-empty angular
-    sectors (``bins`` equal sectors from angle -pi around the section's centre, in the plane e1, e2)
-    of the points ((n, 3) float64)."""
+def sector_mean(pts, centre, e1, e2, bins, max_fill):
+    """Step 4's angular centroid, one round: the mean of the mean points of the angular sectors
+    (``bins`` equal sectors from angle -pi around the section's centre, in the plane e1, e2) of the
+    points ((n, 3) float64). A run of at most ``max_fill`` empty sectors between two non-empty ones
+    whose middle lies within 45 deg of up (+z: a roof the camera never saw) counts as points on the
+    chord between their means, spread evenly; other runs (a floor, a branch's mouth to the side, a
+    tunnel's open end) count as nothing."""
     bounds = _sector_bounds(bins)
     sums = np.zeros((bins, 3))
     counts = np.zeros(bins)
@@ -380,12 +383,28 @@ def sector_mean(pts, centre, e1, e2, bins):
         counts[k] += 1.0
     out = np.zeros(3)
     used = 0
+    first = -1
     for k in range(bins):
         if counts[k] > 0:
-            out[0] += sums[k, 0] / counts[k]
-            out[1] += sums[k, 1] / counts[k]
-            out[2] += sums[k, 2] / counts[k]
+            sums[k] /= counts[k]
+            out += sums[k]
             used += 1
+            if first < 0:
+                first = k
+    if max_fill > 0 and 1 < used < bins:
+        prev = first
+        for step in range(1, bins + 1):  # each empty run after a non-empty sector, circularly
+            k = (first + step) % bins
+            if counts[k] == 0:
+                continue
+            run = (k - prev - 1) % bins
+            # the run's middle direction within 45 deg of up (z): a roof above a level camera's view
+            middle = -np.pi + (prev + 1 + 0.5 * run) * (2.0 * np.pi / bins)
+            if 0 < run <= max_fill and np.cos(middle) * e1[2] + np.sin(middle) * e2[2] >= 0.7071:
+                for j in range(1, run + 1):
+                    out += sums[prev] + (sums[k] - sums[prev]) * (j / (run + 1))
+                used += run
+            prev = k
     return out / max(used, 1)
 
 
@@ -608,7 +627,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     frozen.flags.writeable = False  # the local map's W_s and its sections may be read-only views
     for pts in (cloud, frozen):
         near_segments(pts, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
-        sector_mean(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36)
+        sector_mean(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36, 9)
         largest_empty_run(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 

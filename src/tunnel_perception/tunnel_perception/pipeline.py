@@ -32,6 +32,7 @@ from tunnel_perception import kernels
 from tunnel_perception.cloud_ops import CloudView, auto_stride, select_points
 from tunnel_perception.neighbours import NormalsFn, lazy_mean_normal, mean_normal_from
 from tunnel_perception.robust import (
+    ANGULAR_FILL_DEG,
     CENTROIDS,
     Candidate,
     CentroidSelector,
@@ -101,6 +102,9 @@ PERCEPTION_PARAMS = ParamSet(
         Param("centroid", "angular", "step 4's centroid: 'points' (the paper's gravity centre) or 'angular' (the "
               "mean of the section's 10 deg sectors around the heading line: the middle between the walls, however "
               "unevenly they were sampled)", choices=CENTROIDS),
+        Param("centroid_fill", ANGULAR_FILL_DEG, "angular centroid: an empty angle up to this wide between two "
+              "seen walls, above the centre (a roof above the camera's view), counts as the chord between them; 0: "
+              "only the seen sectors", "deg", at_least=0.0, at_most=180.0),
         Param("path_clearance", True, "the path to G1 and G2, not only the two points, keeps d_safe from W_s: "
               "clutter beside it moves the estimate sideways (false: the paper's steps 5-8 only)"),
         Param("path_lookahead", 2.0, "path_clearance: the first this many metres of the path toward G1 and on "

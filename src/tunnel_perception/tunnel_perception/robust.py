@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 
-from tunnel_common.geometry import cross, unit
+from tunnel_common.geometry import axes_across, unit
 from tunnel_perception import kernels
 from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
 from tunnel_perception.sections import Sections, extract_sections
@@ -66,37 +66,40 @@ def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Se
 #: roof seen sparsely from afar pull alike: the middle between the walls, whatever the sampling).
 CENTROIDS = ("points", "angular")
 ANGULAR_BINS = 36
+#: Empty angles up to this wide between two seen walls count as the chord between them (degrees).
+ANGULAR_FILL_DEG = 90.0
 
 
 def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: int = ANGULAR_BINS,
-                      rounds: int = 3) -> np.ndarray:
-    """(N, 3) per section the mean of the mean points of its non-empty angular sectors around the
-    section's centre (along F), the centre found by iterating from the points' centroid; NaN for an
-    empty section. A ring sampled evenly gives its centroid; one sampled densely on one side and
-    sparsely on the other gives the middle between its walls."""
+                      rounds: int = 3, fill_deg: float = ANGULAR_FILL_DEG) -> np.ndarray:
+    """(N, 3) per section the mean of the mean points of its angular sectors around the section's
+    centre (along F), the centre found by iterating from the points' centroid; NaN for an empty
+    section. A ring sampled evenly gives its centroid; one sampled densely on one side and sparsely
+    on the other gives the middle between its walls. Empty sectors up to ``fill_deg`` between seen
+    ones above the centre (a roof above the camera's view) count as the chord across them: without
+    it the centre of a section seen without its roof sinks toward the floor."""
+    fill = int(fill_deg / (360.0 / bins) + 1e-9)
     out = np.full((sections.counts.size, 3), np.nan)
-    up = np.array([0.0, 0.0, 1.0]) if abs(float(F[2])) < 0.95 else np.array([1.0, 0.0, 0.0])
-    e1 = cross(F, up)
-    e1 /= np.linalg.norm(e1)
-    e2 = cross(F, e1)
+    e1, e2 = axes_across(F)
     for i in range(sections.counts.size):
         pts = np.ascontiguousarray(sections.points[sections.labels == i], dtype=np.float64)
         if len(pts) == 0:
             continue
         centre = pts.mean(axis=0)
         for _ in range(rounds):
-            centre = kernels.sector_mean(pts, centre, e1, e2, bins)
+            centre = kernels.sector_mean(pts, centre, e1, e2, bins, fill)
         out[i] = centre
     return out
 
 
 def step3_4_sections(W: np.ndarray, c: np.ndarray, F: np.ndarray, D: np.ndarray, epsilon: float,
-                     max_range: float, min_points: int, centroid: str = "points") -> tuple[Sections, np.ndarray]:
+                     max_range: float, min_points: int, centroid: str = "points",
+                     fill_deg: float = ANGULAR_FILL_DEG) -> tuple[Sections, np.ndarray]:
     """Step 3: the sections O_i of W_s by (10) with tolerance epsilon; step 4: their centroids
     g_i (the list L; ``centroid``: see :data:`CENTROIDS`). A section with fewer than ``min_points``
     points has no centroid (NaN)."""
     sections = extract_sections(W, c, F, D, epsilon, max_range)
-    g = sections.centroids.copy() if centroid == "points" else angular_centroids(sections, c, F)
+    g = sections.centroids.copy() if centroid == "points" else angular_centroids(sections, c, F, fill_deg=fill_deg)
     g[sections.counts < min_points] = np.nan
     return sections, g
 
@@ -202,14 +205,6 @@ def _near_path(points: np.ndarray, knots: Sequence[np.ndarray], radius: float) -
     return pts[kernels.near_segments(pts, k[:-1], k[1:], radius)]
 
 
-def _frame_across(along: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    e1 = cross(along, np.array([0.0, 0.0, 1.0]))
-    if np.linalg.norm(e1) < 1e-6:
-        e1 = cross(along, np.array([1.0, 0.0, 0.0]))
-    e1 = unit(e1)
-    return e1, cross(along, e1)
-
-
 def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: np.ndarray, d_safe: float,
                         spacing: float, reach: float) -> np.ndarray | None:
     """The smallest shift of G1, G2 perpendicular to the path (rings d_safe / 2 apart, out to ``reach``,
@@ -217,7 +212,7 @@ def search_clear_offset(points: np.ndarray, c: np.ndarray, g1: np.ndarray, g2: n
     with clear paths, the one with the most clearance. None: no clear path within reach (clutter
     across the whole section). (Preferring a way round in the open to the smallest shift pulled the
     vehicle into every cross-cut: the open space there is the branch.)"""
-    e1, e2 = _frame_across(unit(g2 - c))
+    e1, e2 = axes_across(g2 - c)
     # samples d_safe / 3 apart, each clear by sqrt(d_safe^2 + (spacing / 2)^2): clear in between too
     spacing = max(spacing, d_safe / 3.0)
     need = math.hypot(d_safe, 0.5 * spacing)
@@ -352,7 +347,7 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     D = step2_section_distances(p["d1"], p["d2"], p["n_sections"], p["distances"])
     cloud.add_slabs(F, D, p["epsilon"])
     sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"],
-                                   p.get("centroid", "points"))
+                                   p.get("centroid", "points"), p.get("centroid_fill", ANGULAR_FILL_DEG))
     if select is None:
         return steps5_8(cloud, sections, g, c, p, normals_for)
     chosen = select(sections, g)
