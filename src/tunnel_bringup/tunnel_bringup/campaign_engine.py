@@ -82,10 +82,7 @@ def ray_session(workers: int | None = None, address: str | None = None):
         elif address is not None:
             ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
         else:
-            cpus = workers or os.cpu_count() or 1
-            with _loopback_node_address():
-                ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address=LOOPBACK,
-                         logging_level=logging.ERROR, log_to_driver=False, object_store_memory=200 * 2**20)
+            start_local(ray, workers or os.cpu_count() or 1)
     except ConnectionError as exc:
         raise InputError(f"cannot connect to the Ray cluster at {address}: {str(exc).splitlines()[0]}") from None
     stats.ray_start_s = time.perf_counter() - t0
@@ -94,6 +91,31 @@ def ray_session(workers: int | None = None, address: str | None = None):
         yield ray, stats
     finally:
         ray.shutdown()
+
+
+#: Ray's own limit for its raylet to register (ray._private.node, not configurable) is 30 s: on a
+#: loaded machine the local start is tried this many times.
+START_ATTEMPTS = 2
+
+
+def start_local(ray: Any, cpus: int, say: Callable[[str], None] | None = None) -> None:
+    """``ray.init`` of a local Ray with ``cpus`` CPUs on 127.0.0.1; a start that timed out (Ray's
+    "node timed out during startup": its 30 s for the raylet under load) is shut down and tried
+    again, up to :data:`START_ATTEMPTS` times."""
+    import logging
+
+    say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+    for attempt in range(1, START_ATTEMPTS + 1):
+        try:
+            with _loopback_node_address():
+                ray.init(address="local", num_cpus=cpus, include_dashboard=False, _node_ip_address=LOOPBACK,
+                         logging_level=logging.ERROR, log_to_driver=False, object_store_memory=200 * 2**20)
+            return
+        except Exception as exc:  # Ray raises a bare Exception for this
+            if attempt == START_ATTEMPTS or "timed out during startup" not in str(exc):
+                raise
+            ray.shutdown()
+            say("campaign: Ray's start-up timed out (a loaded machine?): starting it again")
 
 
 @contextmanager
