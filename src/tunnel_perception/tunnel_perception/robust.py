@@ -66,7 +66,8 @@ def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Se
 #: roof seen sparsely from afar pull alike: the middle between the walls, whatever the sampling).
 CENTROIDS = ("points", "angular")
 ANGULAR_BINS = 36
-#: Empty angles up to this wide between two seen walls count as the chord between them (degrees).
+#: Empty angles up to this wide between two seen walls, above the centre, count as the chord between
+#: them (degrees).
 ANGULAR_FILL_DEG = 90.0
 
 
