@@ -82,12 +82,10 @@ def angular_centroids(sections: Sections, c: np.ndarray, F: np.ndarray, bins: in
     fill = int(fill_deg / (360.0 / bins) + 1e-9)
     out = np.full((sections.counts.size, 3), np.nan)
     e1, e2 = axes_across(F)
-    ends = np.cumsum(sections.counts)
     for i in range(sections.counts.size):
-        pts = sections.points[ends[i] - sections.counts[i]:ends[i]]  # grouped by label
+        pts = np.ascontiguousarray(sections.section(i), dtype=np.float64)
         if len(pts) == 0:
             continue
-        pts = np.ascontiguousarray(pts, dtype=np.float64)
         centre = pts.mean(axis=0)
         for _ in range(rounds):
             centre = kernels.sector_mean(pts, centre, e1, e2, bins, fill)

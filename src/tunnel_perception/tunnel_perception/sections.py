@@ -32,12 +32,14 @@ class Sections:
     distances: np.ndarray  # (N,) D_i
     origins: np.ndarray  # (N, 3) O_i
     labels: np.ndarray  # (M,) section index of each returned point
-    points: np.ndarray  # (M, 3) the points of all sections, grouped by label
+    points: np.ndarray  # (M, 3) the points of all sections, grouped by label in label order
     counts: np.ndarray  # (N,) points per section
     centroids: np.ndarray  # (N, 3) g_i; NaN where the section is empty
 
     def section(self, i: int) -> np.ndarray:
-        return self.points[self.labels == i]
+        """The points of O_i: a slice, the points being grouped by label in label order."""
+        end = int(np.sum(self.counts[: i + 1]))
+        return self.points[end - int(self.counts[i]):end]
 
 
 def extract_sections(
