@@ -5,7 +5,8 @@ the block selection of steps 3-7 (:func:`block_boxes`, :func:`blocks_near_slabs`
 step 6's neighbours and normals (:func:`knn_in_ball`, :func:`oriented_normals`,
 :func:`mean_normal_near`), step 4's angular centroid (:func:`sector_mean`), the empty angles around a section
 (:func:`largest_empty_run`) and the part of W_s near
-step 8's path (:func:`near_segments`).
+step 8's path (:func:`near_segments`), and the shortest path through free space round clutter
+(:func:`grid_shortest_path`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
@@ -35,6 +36,8 @@ passes, so no cycle ever pays JIT time.
 
 from __future__ import annotations
 
+import heapq
+import math
 import time
 from collections.abc import Callable
 
@@ -303,6 +306,68 @@ def nearest_distances(points, queries):
             if d < best:
                 best = d
         out[i] = np.sqrt(best)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def grid_shortest_path(free, start, goal):
+    """A* over the 26-connected free cells of a 3-D grid (``free`` (X, Y, Z) bool) from ``start``
+    to ``goal`` ((3,) int each; the heuristic is the straight distance): the cells of the path,
+    start first ((M, 3) int64; empty when the goal cannot be reached). The free-space way round
+    clutter (:mod:`tunnel_perception.free_space`)."""
+    nx, ny, nz = free.shape
+    dist = np.full(nx * ny * nz, np.inf)
+    parent = np.full(nx * ny * nz, -1, dtype=np.int64)
+    s = (start[0] * ny + start[1]) * nz + start[2]
+    g = (goal[0] * ny + goal[1]) * nz + goal[2]
+    dist[s] = 0.0
+    heap = [(0.0, s)]
+    found = False
+    while len(heap):
+        _, k = heapq.heappop(heap)
+        if k == g:
+            found = True
+            break
+        d = dist[k]
+        i, rem = divmod(k, ny * nz)
+        j, q = divmod(rem, nz)
+        for di in range(-1, 2):
+            a = i + di
+            if a < 0 or a >= nx:
+                continue
+            for dj in range(-1, 2):
+                b = j + dj
+                if b < 0 or b >= ny:
+                    continue
+                for dq in range(-1, 2):
+                    e = q + dq
+                    if e < 0 or e >= nz or not free[a, b, e]:
+                        continue
+                    m = abs(di) + abs(dj) + abs(dq)
+                    if m == 0:
+                        continue
+                    step = 1.0 if m == 1 else (1.4142135623730951 if m == 2 else 1.7320508075688772)
+                    kk = (a * ny + b) * nz + e
+                    nd = d + step
+                    if nd < dist[kk]:
+                        dist[kk] = nd
+                        parent[kk] = k
+                        h = math.sqrt(float((a - goal[0]) ** 2 + (b - goal[1]) ** 2 + (e - goal[2]) ** 2))
+                        heapq.heappush(heap, (nd + h, kk))
+    if not found:
+        return np.empty((0, 3), dtype=np.int64)
+    m = 1
+    k = g
+    while k != s:
+        k = parent[k]
+        m += 1
+    out = np.empty((m, 3), dtype=np.int64)
+    k = g
+    for r in range(m - 1, -1, -1):
+        i, rem = divmod(k, ny * nz)
+        out[r, 0] = i
+        out[r, 1], out[r, 2] = divmod(rem, nz)
+        k = parent[k]
     return out
 
 
@@ -629,6 +694,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         near_segments(pts, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
         sector_mean(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36, 9)
         largest_empty_run(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
+    grid_shortest_path(np.ones((2, 2, 2), dtype=np.bool_), np.zeros(3, dtype=np.int64), np.ones(3, dtype=np.int64))
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)

@@ -113,6 +113,9 @@ PERCEPTION_PARAMS = ParamSet(
         Param("path_search_reach", 1.0, "path_clearance: a clear path is searched up to this many tunnel radii "
               "around the estimate (1 m before the radius is measured; rings d_safe/2 apart; 0: no search) when "
               "pushing it off clutter fails, or clutter blocks the path to G2", at_least=0.0),
+        Param("free_space_path", True, "path_clearance: when no clear path to the sections' valid centroids is "
+              "found, G1 and G2 lie on the shortest path through the free space of W_s toward the farther one "
+              "(clutter that sideways shifts cannot clear; false: the cycle has no estimate)"),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
               "(0 = auto from sample_columns, 1 = every pixel)", at_least=0),
         Param("sample_columns", 160, "simple, auto pixel_stride: about this many lattice columns per image",
@@ -156,6 +159,7 @@ class AxisResult:
     n_points: int = 0  # points of W_s
     latency_s: float = 0.0
     corridor_closed: bool = False  # robust: the route's corridor was blocked, step 4's own centroids used
+    free_space: bool = False  # robust: G1, G2 on the free-space path round clutter (tunnel_perception.free_space)
 
     @property
     def n_valid(self) -> int:
@@ -293,7 +297,8 @@ class AxisEstimator:
             rob = robust_axis(source, self.c, F, p, normals_for, select)
             g1, g2 = rob.g1, rob.g2
             extra = {"candidates": rob.candidates, "section_points": rob.sections.points,
-                     "section_labels": rob.sections.labels, "corridor_closed": rob.corridor_closed}
+                     "section_labels": rob.sections.labels, "corridor_closed": rob.corridor_closed,
+                     "free_space": rob.free_space}
             # a blocked path counts as no estimate for step 9: a tunnel blocked ahead ends the mission
             n_valid = 0 if rob.path_blocked else sum(1 for x in rob.candidates if x.valid)
             adjusted = rob.adjusted_used

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from tunnel_common.geometry import axes_across, unit
-from tunnel_perception import kernels
+from tunnel_perception import free_space, kernels
 from tunnel_perception.neighbours import BruteForceIndex, MeanNormalFn
 from tunnel_perception.sections import Sections, extract_sections
 
@@ -51,6 +51,7 @@ class RobustOutcome:
     adjusted_used: bool  # G1 or G2 comes from step 6 (or was moved off clutter beside the path)
     path_blocked: bool = False  # step 8 found two points but no clear path to them
     corridor_closed: bool = False  # the selected centroids' path was blocked: these are step 4's own
+    free_space: bool = False  # G1, G2 lie on the free-space path round clutter (the path to them was blocked)
 
 
 def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Sequence[float] = ()) -> np.ndarray:
@@ -349,14 +350,31 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     cloud.add_slabs(F, D, p["epsilon"])
     sections, g = step3_4_sections(cloud.points, c, F, D, p["epsilon"], p["max_range"], p["min_section_points"],
                                    p.get("centroid", "points"), p.get("centroid_fill", ANGULAR_FILL_DEG))
-    if select is None:
-        return steps5_8(cloud, sections, g, c, p, normals_for)
-    chosen = select(sections, g)
+    chosen = g if select is None else select(sections, g)
     out = steps5_8(cloud, sections, chosen, c, p, normals_for)
     if out.path_blocked and not np.array_equal(chosen, g, equal_nan=True):
         out = steps5_8(cloud, sections, g, c, p, normals_for)
         out.corridor_closed = True
-    return out
+    return _free_way(out, cloud, c, D, p) if out.path_blocked else out
+
+
+def _free_way(out: RobustOutcome, cloud: WsSource, c: np.ndarray, D: np.ndarray, p: dict) -> RobustOutcome:
+    """A blocked path (step 8 found two valid points, no clear path to them): G1, G2 on the
+    free-space path toward the farther of the two (:func:`~tunnel_perception.free_space.goals_on_the_way`,
+    ``free_space_path`` on), when there is one."""
+    pick = step8_closest_two(out.candidates, c)
+    if not p.get("free_space_path", False) or pick is None:
+        return out
+    d_safe = float(p["d_safe"])
+    cell = free_space.grid_cell(p.get("tunnel_radius"), float(p["voxel_size"]))
+    target = pick[1].position
+    reach = max(float(D[-1]), float(np.linalg.norm(target - c))) + cell
+    cloud.add_balls(c[None, :], reach + 2.0 * d_safe + 3.0 * cell)
+    goals = free_space.goals_on_the_way(cloud.points, c, target, float(D[0]), float(D[-1]), d_safe, cell)
+    if goals is None:
+        return out
+    return RobustOutcome(out.candidates, out.sections, goals[0], goals[1], True, corridor_closed=out.corridor_closed,
+                         free_space=True)
 
 
 def steps5_8(cloud: WsSource, sections: Sections, g: np.ndarray, c: np.ndarray, p: dict,
