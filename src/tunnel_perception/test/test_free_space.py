@@ -112,3 +112,25 @@ def test_a_curtain_across_the_path_is_flown_under():
     assert _polyline_clearance(W, np.array([np.zeros(3), way.g1])) > D_SAFE
     assert _polyline_clearance(W, np.array([way.g1, way.g2])) > D_SAFE - 0.05
     assert 0.2 < np.linalg.norm(way.g1) <= 2.0 + 1e-9 and way.g2[0] > way.g1[0]
+
+
+def _closed_pipe(end: float, radius: float = 1.2) -> np.ndarray:
+    """A pipe along x (axis through the origin) closed by a wall at x = ``end``."""
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-2.0, end, 40000)
+    a = rng.uniform(0, 2 * math.pi, x.size)
+    pipe = np.stack([x, radius * np.cos(a), radius * np.sin(a)], axis=1)
+    y, z = np.meshgrid(np.arange(-radius, radius, 0.03), np.arange(-radius, radius, 0.03))
+    wall = np.stack([np.full(y.size, end), y.ravel(), z.ravel()], axis=1)
+    return voxel_downsample(np.vstack([pipe, wall[np.hypot(wall[:, 1], wall[:, 2]) < radius]]), 0.05)
+
+
+def test_a_dead_end_gives_no_way_on():
+    """A pipe closed ahead: no estimate leads past d_safe before the end wall, and once the
+    sections lie beyond it there is none (step 9 then ends the flight, as without the path)."""
+    X = np.array([1.0, 0.0, 0.0])
+    for end in (2.2, 1.9, 1.6):
+        r = AxisEstimator().estimate_cloud(_closed_pipe(end), X)
+        if r.valid:
+            assert max(r.g1[0], r.g2[0]) < end - D_SAFE
+    assert not AxisEstimator().estimate_cloud(_closed_pipe(1.0), X).valid

@@ -300,7 +300,8 @@ class AxisEstimator:
                      "section_labels": rob.sections.labels, "corridor_closed": rob.corridor_closed,
                      "free_space": rob.free_space}
             # a blocked path counts as no estimate for step 9: a tunnel blocked ahead ends the mission
-            n_valid = 0 if rob.path_blocked else sum(1 for x in rob.candidates if x.valid)
+            # (the free-space path is an estimate however few points of L were valid)
+            n_valid = 2 if rob.free_space else 0 if rob.path_blocked else sum(1 for x in rob.candidates if x.valid)
             adjusted = rob.adjusted_used
         self.counter, terminated = step9_counter(self.counter, n_valid, p["k"])
         valid = g1 is not None and g2 is not None

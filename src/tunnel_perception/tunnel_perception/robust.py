@@ -355,23 +355,29 @@ def robust_axis(cloud: WsSource, c: np.ndarray, F: np.ndarray, p: dict,
     if out.path_blocked and not np.array_equal(chosen, g, equal_nan=True):
         out = steps5_8(cloud, sections, g, c, p, normals_for)
         out.corridor_closed = True
-    return _free_way(out, cloud, c, D, p) if out.path_blocked else out
+    return _free_way(out, cloud, c, D, p) if out.g1 is None else out
 
 
 def _free_way(out: RobustOutcome, cloud: WsSource, c: np.ndarray, D: np.ndarray, p: dict) -> RobustOutcome:
-    """A blocked path (step 8 found two valid points, no clear path to them): G1, G2 on the
-    free-space path toward the farther of the two (:func:`~tunnel_perception.free_space.goals_on_the_way`,
-    ``free_space_path`` on), when there is one."""
+    """No estimate though two sections or more hold the tunnel (clutter: step 8's path to its two
+    valid points is blocked, or fewer than two points are valid): G1, G2 on the free-space path
+    (:func:`~tunnel_perception.free_space.goals_on_the_way`, ``free_space_path`` on) toward the
+    farther of the two valid points, else toward the point of L of the farthest section. A path
+    that ends nearer than D_1 is no way on (a dead end: the sections past it empty, step 9 ends
+    the flight)."""
+    if not p.get("free_space_path", False) or len({x.section for x in out.candidates}) < 2:
+        return out  # one section or none: the tunnel's end (step 9 ends the flight there)
     pick = step8_closest_two(out.candidates, c)
-    if not p.get("free_space_path", False) or pick is None:
-        return out
+    if pick is not None:
+        target = pick[1].position
+    else:
+        target = max(out.candidates, key=lambda x: (x.section, x.valid, x.clearance)).position
     d_safe = float(p["d_safe"])
     cell = free_space.grid_cell(p.get("tunnel_radius"), float(p["voxel_size"]))
-    target = pick[1].position
     reach = max(float(D[-1]), float(np.linalg.norm(target - c))) + cell
     cloud.add_balls(c[None, :], reach + 2.0 * d_safe + 3.0 * cell)
     goals = free_space.goals_on_the_way(cloud.points, c, target, float(D[0]), float(D[-1]), d_safe, cell)
-    if goals is None:
+    if goals is None or float(np.linalg.norm(goals[1] - c)) < float(D[0]):
         return out
     return RobustOutcome(out.candidates, out.sections, goals[0], goals[1], True, corridor_closed=out.corridor_closed,
                          free_space=True)

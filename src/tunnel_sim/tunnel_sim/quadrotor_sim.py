@@ -436,6 +436,7 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
         "algorithm": p["algorithm"], "rig": rig.name, "cameras": [m.model for m in rig.cameras],
         "frames": st.frames, "valid_fraction": st.valid / max(st.frames, 1),
         "adjusted_fraction": st.adjusted / max(st.frames, 1),
+        "free_space_fraction": st.free_space / max(st.frames, 1),
         "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))} if lat.size
         else None,
         "terminated_cycles": st.terminations, "switched_to_simple": switched_to_simple,

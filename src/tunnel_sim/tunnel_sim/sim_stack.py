@@ -42,6 +42,7 @@ class StackStats:
     frames: int = 0
     valid: int = 0
     adjusted: int = 0
+    free_space: int = 0  # estimates on the free-space path round clutter
     terminations: int = 0
     latency_s: list[float] = field(default_factory=list)
     route_events: list[tuple[float, str]] = field(default_factory=list)  # (t, the junction state, when it changed)
@@ -114,6 +115,7 @@ class SimulatedStack:
         st.frames += 1
         st.valid += int(r.valid)
         st.adjusted += int(r.mode == "adjusted")
+        st.free_space += int(r.free_space)
         st.terminations += int(po.terminated)
         st.latency_s.append(r.latency_s)
         if po.route is not None and (not st.route_events or st.route_events[-1][1] != po.route.describe()):
