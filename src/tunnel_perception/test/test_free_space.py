@@ -52,7 +52,7 @@ def test_the_path_goes_through_the_hole_and_keeps_d_safe():
     target beyond, d_safe from every point of the wall all the way."""
     wall = _wall_with_hole(1.5, (0.9, 2.5), (-0.8, 0.8))
     target = np.array([3.0, 0.0, 0.0])
-    grid = free_space.FreeGrid.around(wall, np.zeros(3), 3.2, D_SAFE, 0.12)
+    grid = free_space.FreeGrid.around(wall, np.zeros(3), target, 3.0, D_SAFE, 0.12)
     path = free_space.free_space_path(grid, np.zeros(3), target)
     assert path is not None and np.array_equal(path[0], np.zeros(3))
     assert np.linalg.norm(path[-1] - target) < 0.12
@@ -63,10 +63,11 @@ def test_the_path_goes_through_the_hole_and_keeps_d_safe():
 
 def test_no_path_when_the_way_is_closed_or_the_target_is_where_the_vehicle_is():
     closed = _wall_with_hole(1.5, (0.0, 0.0), (0.0, 0.0))  # no hole, wider than the grid
-    grid = free_space.FreeGrid.around(closed, np.zeros(3), 3.2, D_SAFE, 0.12)
+    grid = free_space.FreeGrid.around(closed, np.zeros(3), np.array([3.0, 0.0, 0.0]), 3.0, D_SAFE, 0.12)
     assert free_space.free_space_path(grid, np.zeros(3), np.array([3.0, 0.0, 0.0])) is None
-    assert free_space.goals_on_the_way(closed, np.zeros(3), np.array([3.0, 0.0, 0.0]), 1.0, 2.0, D_SAFE, 0.12) is None
-    open_air = free_space.FreeGrid.around(np.array([[50.0, 0.0, 0.0]]), np.zeros(3), 3.0, D_SAFE, 0.12)
+    assert free_space.goals_on_the_way(closed, np.zeros(3), np.array([3.0, 0.0, 0.0]), 1.0, 2.0, D_SAFE, 0.12,
+                                       3.0) is None
+    open_air = free_space.FreeGrid.around(np.array([[50.0, 0.0, 0.0]]), np.zeros(3), np.zeros(3), 3.0, D_SAFE, 0.12)
     assert open_air.free.all()
     assert free_space.free_space_path(open_air, np.zeros(3), np.zeros(3)) is None
 

@@ -70,25 +70,28 @@ class FreeGrid:
     tree: cKDTree | None  # the points near the grid (None: none)
     d_safe: float
 
+    start: np.ndarray  # the vehicle's cell
+
     @classmethod
-    def around(cls, points: np.ndarray, c: np.ndarray, reach: float, d_safe: float, cell: float) -> FreeGrid:
-        """The grid within ``reach`` of c in each axis (and d_safe and two cells beyond, so that the
-        walls just outside are in it); the vehicle's own cell is free (it is where it is)."""
+    def around(cls, points: np.ndarray, c: np.ndarray, target: np.ndarray, margin: float, d_safe: float,
+               cell: float) -> FreeGrid:
+        """The grid over the box around the vehicle c and the target, ``margin`` beyond both in each
+        axis, the vehicle's cell centred on c and free (it is where it is); the points within the
+        clearance test's reach of the box decide which cells are free."""
         c = np.asarray(c, dtype=np.float64)
-        half = reach + d_safe + 2.0 * cell
-        n = 2 * int(math.ceil(half / cell)) + 1  # odd: the vehicle's cell is centred on it
-        origin = c - 0.5 * n * cell
+        t = np.asarray(target, dtype=np.float64)
+        n_lo = np.ceil((c - np.minimum(c, t) + margin) / cell).astype(np.int64)
+        n_hi = np.ceil((np.maximum(c, t) - c + margin) / cell).astype(np.int64)
+        shape = tuple(int(x) for x in n_lo + n_hi + 1)
+        origin = c - (n_lo + 0.5) * cell
+        reach = d_safe + 2.0 * cell
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        pts = pts[np.all(np.abs(pts - c) <= half + cell, axis=1)]
+        pts = pts[np.all((pts >= origin - reach) & (pts <= origin + np.array(shape) * cell + reach), axis=1)]
         # unbalanced, uncompacted: a third faster to build and to query on these clouds (measured)
         tree = cKDTree(pts, balanced_tree=False, compact_nodes=False) if len(pts) else None
-        free = free_cells(pts, origin, (n, n, n), cell, d_safe, tree)
-        free[n // 2, n // 2, n // 2] = True
-        return cls(origin, cell, free, tree, d_safe)
-
-    @property
-    def start(self) -> np.ndarray:
-        return np.array(self.free.shape, dtype=np.int64) // 2
+        free = free_cells(pts, origin, shape, cell, d_safe, tree)
+        free[tuple(n_lo)] = True
+        return cls(origin, cell, free, tree, d_safe, n_lo)
 
     def centres(self, cells: np.ndarray) -> np.ndarray:
         return self.origin + (np.asarray(cells) + 0.5) * self.cell
@@ -124,14 +127,15 @@ def free_space_path(grid: FreeGrid, c: np.ndarray, target: np.ndarray) -> np.nda
 
 
 def goals_on_the_way(points: np.ndarray, c: np.ndarray, target: np.ndarray, d1: float, d2: float, d_safe: float,
-                     cell: float) -> tuple[np.ndarray, np.ndarray] | None:
+                     cell: float, margin: float) -> tuple[np.ndarray, np.ndarray] | None:
     """G1 and G2 on the free-space path toward ``target``, its start pulled straight: from the
     vehicle to the farthest vertex it reaches in a straight line that keeps d_safe
     (:meth:`FreeGrid.line_clear`), then on along the path. G1 lies ``d1`` along it but never past
     that first corner (the vehicle flies toward G1 in a straight line, and would cut it), G2 ``d2``
-    along it (at least a cell past G1). None: no path."""
-    reach = max(d2, float(np.linalg.norm(np.asarray(target) - c))) + cell
-    grid = FreeGrid.around(points, c, reach, d_safe, cell)
+    along it (at least a cell past G1). The grid spans ``margin`` around the vehicle and the
+    target (and D_N from the vehicle). None: no path."""
+    grid = FreeGrid.around(points, c, target, max(margin, d2 - float(np.linalg.norm(np.asarray(target) - c))),
+                           d_safe, cell)
     path = free_space_path(grid, c, np.asarray(target, dtype=np.float64))
     if path is None:
         return None

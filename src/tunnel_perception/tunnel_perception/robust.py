@@ -373,10 +373,12 @@ def _free_way(out: RobustOutcome, cloud: WsSource, c: np.ndarray, D: np.ndarray,
     else:
         target = max(out.candidates, key=lambda x: (x.section, x.valid, x.clearance)).position
     d_safe = float(p["d_safe"])
-    cell = free_space.grid_cell(p.get("tunnel_radius"), float(p["voxel_size"]))
-    reach = max(float(D[-1]), float(np.linalg.norm(target - c))) + cell
-    cloud.add_balls(c[None, :], reach + 2.0 * d_safe + 3.0 * cell)
-    goals = free_space.goals_on_the_way(cloud.points, c, target, float(D[0]), float(D[-1]), d_safe, cell)
+    radius = float(p.get("tunnel_radius") or 1.0)
+    cell = free_space.grid_cell(radius, float(p["voxel_size"]))
+    margin = max(1.0, radius) + d_safe + 2.0 * cell  # a way round within the tunnel, and its walls
+    box = max(float(D[-1]), float(np.linalg.norm(target - c))) + math.sqrt(3.0) * margin
+    cloud.add_balls(c[None, :], box + d_safe + 2.0 * cell)
+    goals = free_space.goals_on_the_way(cloud.points, c, target, float(D[0]), float(D[-1]), d_safe, cell, margin)
     if goals is None or float(np.linalg.norm(goals[1] - c)) < float(D[0]):
         return out
     return RobustOutcome(out.candidates, out.sections, goals[0], goals[1], True, corridor_closed=out.corridor_closed,
