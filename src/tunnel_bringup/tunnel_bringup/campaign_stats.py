@@ -158,7 +158,10 @@ def _rate_plot(path: Path, rows: list[dict[str, str]], column: str, label: str, 
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=3)
+    else:  # e.g. success against bend angle in a campaign of straight junction tunnels
+        ax.text(0.5, 0.5, "no flight to show", ha="center", va="center", fontsize=9, transform=ax.transAxes)
     fig.savefig(path, dpi=90, bbox_inches="tight")
     plt.close(fig)
 
