@@ -1,12 +1,12 @@
 """The way round clutter the sections cannot see past: the shortest path through free space.
 
-Step 8 may find two valid points of L (the tunnel goes on) and still no clear path to them: the
-sections' centroids fall beside or behind clutter that straight shifts of the path cannot clear
-(a curtain hanging from the roof with a machine beside it, a pile at a cross-cut's mouth). Then
-:func:`free_space_path` grids the space around the vehicle, marks every cell whose centre keeps
-d_safe and half a cell's diagonal from every point of W_s (so the moves between neighbouring
-centres keep d_safe), and finds the
-shortest 26-connected path from the vehicle to the free cell nearest the farther valid point (A*,
+The sections may show that the tunnel goes on while step 8 has no clear path to their points:
+the centroids fall beside or behind clutter that straight shifts of the path cannot clear (a
+curtain hanging from the roof with a machine beside it, a pile at a cross-cut's mouth), or too
+few of them are valid. Then :class:`FreeGrid` grids the space around the vehicle and the target
+point, marking every cell whose centre keeps d_safe and half a cell's diagonal from every point
+of W_s (so the moves between neighbouring centres keep d_safe), and :func:`free_space_path`
+finds the shortest 26-connected path from the vehicle to the free cell nearest the target (A*,
 :func:`tunnel_perception.kernels.grid_shortest_path`). Cells that no camera has seen count as
 free, as everywhere in W_s: the path runs forward, where the camera looks, and every cycle plans
 again from what it has seen since.
@@ -40,8 +40,8 @@ def free_cells(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int, in
     """(X, Y, Z) bool: cells whose centre is farther than d_safe plus half a cell's diagonal from
     every point of ``points``, so the straight moves between neighbouring free centres keep d_safe.
     The distance transform of the occupied cells bounds each centre's clearance within half a
-    diagonal; only the centres it leaves undecided are measured to the points (``tree``: a k-d tree
-of them, when built already)."""
+    diagonal; only the centres it leaves undecided are measured to the points (``tree``: a k-d
+    tree of them, when built already)."""
     occ = np.zeros(shape, dtype=bool)
     idx = np.floor((points - origin) / cell).astype(np.int64)
     inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
@@ -69,7 +69,6 @@ class FreeGrid:
     free: np.ndarray
     tree: cKDTree | None  # the points near the grid (None: none)
     d_safe: float
-
     start: np.ndarray  # the vehicle's cell
 
     @classmethod
@@ -112,8 +111,8 @@ class FreeGrid:
 
 def free_space_path(grid: FreeGrid, c: np.ndarray, target: np.ndarray) -> np.ndarray | None:
     """The path (M, 3) from the vehicle ``c`` through the free cells of ``grid`` to the free cell
-    nearest ``target`` (the farther valid point of L). None: that cell cannot be reached, or it is
-    the vehicle's own."""
+    nearest ``target`` (where the sections say the tunnel goes on). None: that cell cannot be
+    reached, or it is the vehicle's own."""
     cells = np.argwhere(grid.free)
     goal = cells[int(np.argmin(np.linalg.norm(grid.centres(cells) - target, axis=1)))]
     if np.array_equal(goal, grid.start):

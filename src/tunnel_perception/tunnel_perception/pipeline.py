@@ -113,9 +113,9 @@ PERCEPTION_PARAMS = ParamSet(
         Param("path_search_reach", 1.0, "path_clearance: a clear path is searched up to this many tunnel radii "
               "around the estimate (1 m before the radius is measured; rings d_safe/2 apart; 0: no search) when "
               "pushing it off clutter fails, or clutter blocks the path to G2", at_least=0.0),
-        Param("free_space_path", True, "path_clearance: when no clear path to the sections' valid centroids is "
-              "found, G1 and G2 lie on the shortest path through the free space of W_s toward the farther one "
-              "(clutter that sideways shifts cannot clear; false: the cycle has no estimate)"),
+        Param("free_space_path", True, "path_clearance: when two sections or more hold the tunnel but clutter leaves "
+              "no clear path to their valid points (or fewer than two valid), G1 and G2 lie on the shortest path "
+              "through the free space of W_s toward the farthest (false: the cycle has no estimate)"),
         Param("pixel_stride", 0, "simple: organized clouds are sampled every n-th row/column before voxelising "
               "(0 = auto from sample_columns, 1 = every pixel)", at_least=0),
         Param("sample_columns", 160, "simple, auto pixel_stride: about this many lattice columns per image",

@@ -51,7 +51,7 @@ class RobustOutcome:
     adjusted_used: bool  # G1 or G2 comes from step 6 (or was moved off clutter beside the path)
     path_blocked: bool = False  # step 8 found two points but no clear path to them
     corridor_closed: bool = False  # the selected centroids' path was blocked: these are step 4's own
-    free_space: bool = False  # G1, G2 lie on the free-space path round clutter (the path to them was blocked)
+    free_space: bool = False  # G1, G2 lie on the free-space path round clutter (tunnel_perception.free_space)
 
 
 def step2_section_distances(d1: float, d2: float, n_sections: int, distances: Sequence[float] = ()) -> np.ndarray:
