@@ -116,6 +116,25 @@ def stream_until(client, done, thrust: float, timeout: float = 15.0) -> int:
     return sent
 
 
+def command_streaming(client, thrust: float, cmd: int, *params: float):
+    """A COMMAND_LONG sent, and its ACK awaited, while level attitude targets go on at about 50 Hz
+    (an offboard client never pauses its stream: PX4 judges the proof of life when it handles the
+    command, which on a loaded machine can be later than the last setpoint before it); returns
+    (the ACK, how many setpoints were sent)."""
+    q_up = [1.0, 0.0, 0.0, 0.0]
+    p = list(params) + [0.0] * (7 - len(params))
+    client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
+    client.mav.command_long_send(1, 1, cmd, 0, *p)
+    sent, deadline = 1, time.monotonic() + 15.0  # liveness: the ACK comes in milliseconds
+    while time.monotonic() < deadline:
+        msg = client.recv_match(blocking=True, timeout=0.02)
+        if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+            return msg, sent
+        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
+        sent += 1
+    raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+
 def test_attitude_setpoints_fly_the_model_in_offboard(fcu, client):
     def proof_of_life() -> bool:  # PX4's offboard entry rule, as the FCU itself judges it now
         return fcu.commander.offboard_signal(fcu.snapshot().time)
@@ -123,7 +142,9 @@ def test_attitude_setpoints_fly_the_model_in_offboard(fcu, client):
     sent = stream_until(client, proof_of_life, 0.3)
     assert command(client, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
     sent += stream_until(client, proof_of_life, 0.3)  # (still running, unless arming took long)
-    ack = command(client, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, px4.MAIN_OFFBOARD, 0)
+    ack, more = command_streaming(client, 0.3, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                  px4.MAIN_OFFBOARD, 0)
+    sent += more
     assert ack.result == M.MAV_RESULT_ACCEPTED
     sent += stream_until(client, lambda: fcu.snapshot().position[2] > 0.7 and fcu.snapshot().velocity[2] > 0.5,
                          0.7)  # above hover (0.5): it climbs
