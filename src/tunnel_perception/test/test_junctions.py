@@ -8,7 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_perception.junctions import PROBE_REACH, RoutePolicy, angular_coverage, is_junction
+from tunnel_perception.junctions import (
+    GATE_MEMORY,
+    PROBE_REACH,
+    RADIUS_BUCKET,
+    RoutePolicy,
+    angular_coverage,
+    is_junction,
+)
 from tunnel_perception.sections import extract_sections
 from tunnel_perception.sizing import SectionSizer, section_radius
 
@@ -56,12 +63,13 @@ def policy(**params) -> RoutePolicy:
     return p
 
 
-def fly(p: RoutePolicy, world: np.ndarray, xs) -> list[tuple[float, str, np.ndarray]]:
-    """Cycles with the vehicle at (x, 0, 0), poses = translations; (x, mode, selected centroids)."""
+def fly(p: RoutePolicy, world: np.ndarray, xs, radius=lambda x: 1.0) -> list[tuple[float, str, np.ndarray]]:
+    """Cycles with the vehicle at (x, 0, 0), poses = translations, the sizer's radius ``radius(x)``;
+    (x, mode, selected centroids)."""
     out = []
     for x in xs:
         c = np.array([x, 0.0, 0.0])
-        F = p.begin(EYE, c, x, 1.0)
+        F = p.begin(EYE, c, x, radius(x))
         sec, g = sections(world, c, np.array([1.0, 0.0, 0.0]) if F is None else F)
         p.observe(sec)  # the probe: here the same near sections
         chosen = p.select(sec, g, 5)
@@ -104,6 +112,44 @@ def test_a_t_junction_is_passed_straight_on_by_default(seed):
     sec, g = sections(world, np.array([2.5, 0.0, 0.0]))
     assert is_junction(sec, np.zeros(3), np.array([1.0, 0.0, 0.0]), 1.8, 0.05)
     assert np.nanmax(g[:, 1]) > 0.3  # the paper's centroids would be pulled into the branch
+
+
+def test_a_mouth_that_widens_the_measured_radius_does_not_widen_the_gate():
+    """A branch's mouth in the sections inflates the sizer's radius before the branch's walls pass
+    the gate (a Y junction's mouth opens slowly). The gate is sized with the least radius of the
+    last GATE_MEMORY radii of travel, so it does not move out with the mouth."""
+    world = t_junction(centre_x=4.0)
+    inflating = lambda x: 1.0 + 0.8 * min(max(x - 1.5, 0.0) / 1.5, 1.0)  # noqa: E731  1.0 -> 1.8 m
+    p = policy()
+    modes = [m for _, m, _ in fly(p, world, np.arange(0.0, 4.0, 0.1), inflating)]
+    assert "junction" in modes
+    assert p._lines()[2] == pytest.approx(2.2 * 1.0)  # the radius before the mouth, 2.2 gates
+    wide = policy()  # the tunnel really is that wide for longer than the memory: the gate follows
+    fly(wide, pipe(-2.0, 20.0, radius=1.8), np.arange(0.0, 14.0, 0.1), inflating)
+    assert wide._lines()[2] == pytest.approx(2.2 * 1.8)
+    for _ in range(1000):  # hovering: the memory stays bounded
+        wide.begin(EYE, np.array([8.0, 0.0, 0.0]), 8.0, 1.8)
+    assert len(wide._radii) <= GATE_MEMORY * 1.8 / RADIUS_BUCKET + 1
+
+
+def test_the_reference_line_does_not_follow_a_g1_pulled_sideways_at_once():
+    """A G1 pulled more than PULL radii off the reference line in one cycle (a mouth coming into
+    view, before the junction is seen) does not move the line; a G1 that stays there for
+    junction_memory metres of travel (the tunnel really goes on there) does."""
+    p = policy()
+    for x in np.arange(0.0, 2.0, 0.1):  # along the axis: the line follows
+        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
+        p.accept(np.array([1.25, 0.0, 0.0]), np.array([1.75, 0.0, 0.0]))
+    assert p.reference[0][0] == pytest.approx(1.9 + 1.25)
+    pulled = np.array([1.25, -0.6, 0.0])  # 0.6 radii off, at once
+    for x in np.arange(2.0, 4.0, 0.1):
+        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
+        p.accept(pulled, pulled + np.array([0.5, 0.0, 0.0]))
+    assert abs(p.reference[0][1]) < 1e-9  # held on the axis
+    for x in np.arange(4.0, 5.5, 0.1):
+        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
+        p.accept(pulled, pulled + np.array([0.5, 0.0, 0.0]))
+    assert p.reference[0][1] == pytest.approx(-0.6)  # followed after junction_memory (3 m) of travel
 
 
 def test_told_left_it_turns_into_the_branch_once_abreast_of_it():
@@ -172,6 +218,20 @@ def test_the_sizer_moves_the_sections_out_to_the_nearest_whole_cross_section():
     assert steps[0] == pytest.approx(geo.distances[0] - 0.25) and steps[-1] == pytest.approx(1.25)
     fixed = SectionSizer({"section_sizing": "fixed"}, base, 5.0)
     np.testing.assert_array_equal(fixed.geometry(seen, X, 0.1, 5).distances, base)
+
+
+def test_the_sections_never_jump_past_a_branch_mouth():
+    """Whole rings up to a mouth 2.4 m ahead (the left half of the pipe open for 2 m, nothing in
+    range beyond it) and whole again past it: the sections are compressed to the whole run before
+    the mouth instead of moving out past it, into the junction."""
+    base = np.array([1.0, 2.0, 3.0])
+    world = pipe(-2, 12, radius=1.0, n=60000)
+    world = world[~((world[:, 0] > 2.4) & (world[:, 0] < 4.5) & (world[:, 1] > 0.0))]
+    sizer = SectionSizer({"section_sizing": "auto"}, base, 5.0)
+    sizer.radius = 1.0
+    geo = sizer.geometry(world, X, 0.1, 5)
+    assert geo.distances[0] == pytest.approx(1.0) and 1.5 <= geo.distances[-1] <= 2.4, geo.distances
+    np.testing.assert_allclose(np.diff(geo.distances), np.diff(geo.distances)[0])  # evenly spaced
 
 
 def test_the_radius_is_measured_and_held_in_a_junction():

@@ -7,11 +7,14 @@ and the real stack (:class:`RoutePolicy`, run by :class:`tunnel_perception.core.
 share the primitives here:
 
 - the *reference line* runs through the last G1 along the axis direction averaged over the last
-  ``junction_memory`` metres;
+  ``junction_memory`` metres; a G1 pulled more than :data:`PULL` radii off it at once (a mouth
+  coming into view) does not move it, unless it stays off for ``junction_memory`` metres;
 - a cycle in which more than ``junction_fraction`` of a section's points lie farther than the
   gate from the reference line is a junction (:func:`is_junction`; the real stack measures from
   each section's own tunnel line, recentred on its points near the reference line, and on the
-  nearest section, so that a bend is no junction: :func:`is_recentred_junction`);
+  nearest section, so that a bend is no junction: :func:`is_recentred_junction`); the gate is in
+  the least tunnel radius measured over the last :data:`GATE_MEMORY` radii of travel, since a
+  branch's mouth widens the measured radius (and a gate in it) before the branch's walls pass it;
 - straight on (M3): the sections are restricted to the corridor within the gate of the reference
   line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
   than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
@@ -50,6 +53,13 @@ from tunnel_perception.robust import angular_centroids
 from tunnel_perception.sections import Sections
 
 ROUTES = ("straight", "left", "right")
+#: The gate's radius is the least measured over the last this many (gate) radii of travel: a mouth
+#: opens over the branch's width / sin(its angle), 4 radii for a branch as wide as the tunnel at 30 deg.
+GATE_MEMORY = 4.0
+#: The radii of GATE_MEMORY are kept one per this much travel (m): bounded while hovering.
+RADIUS_BUCKET = 0.1
+#: A G1 farther than this many radii off the reference line's point in its plane is pulled.
+PULL = 0.25
 #: The probe sections reach this many junction gates to the side of the vehicle.
 PROBE_REACH = 1.5
 UP = np.array([0.0, 0.0, 1.0])
@@ -61,8 +71,8 @@ JUNCTION_PARAMS = ParamSet(
               "false: the paper's algorithm, which may follow a branch"),
         Param("route", [], "what to do at the next junctions, in order: straight, left or right (empty: straight on at "
               "every junction); /perception/route replaces it in flight", strings=True),
-        Param("junction_gate", 2.2, "section points farther than this many tunnel radii from the axis line mark a "
-              "junction", greater_than=1.0),
+        Param("junction_gate", 2.2, "section points farther than this many tunnel radii (the least measured over "
+              "the last 4 radii of travel) from the axis line mark a junction", greater_than=1.0),
         Param("junction_fraction", 0.1, "share of a section's points beyond the gate that makes a junction",
               greater_than=0.0, less_than=1.0),
         Param("junction_memory", 3.0, "the reference direction is the axis direction averaged over this distance "
@@ -256,6 +266,7 @@ class RoutePolicy:
         self._ref_s = 0.0  # travel at the reference line's last update
         self._wide_ahead = False  # this cycle's farther sections show a branch
         self._radius = 1.0
+        self._radii: list[tuple[float, float]] = []  # (travel, radius) over the last GATE_MEMORY radii
 
     @staticmethod
     def _route(text: str) -> str:
@@ -291,7 +302,14 @@ class RoutePolicy:
         self._pose = (np.asarray(R, dtype=float), np.asarray(t, dtype=float))
         self._s = float(travelled)
         if radius is not None:
-            self._radius = float(radius)
+            # a mouth in the sections widens the measured radius before its walls pass the gate
+            radii = [(s, r) for s, r in self._radii if self._s - s <= GATE_MEMORY * self._radius]
+            if radii and self._s - radii[-1][0] < RADIUS_BUCKET:  # one entry a bucket: bounded while hovering
+                radii[-1] = (radii[-1][0], min(radii[-1][1], float(radius)))
+            else:
+                radii.append((self._s, float(radius)))
+            self._radii = radii
+            self._radius = min(r for _, r in radii)
         if self.turn is None:
             return None
         return R.T @ self.turn[1]
@@ -355,6 +373,11 @@ class RoutePolicy:
             self.reference = (g1m, dm)
             self._ref_s = self._s
             return
+        point, direction = self.reference
+        off = (g1m - point) - float((g1m - point) @ direction) * direction
+        pulled = not closed and float(np.linalg.norm(off)) > PULL * self._radius
+        if pulled and self._s - self._ref_s < self.p["junction_memory"]:
+            return  # pulled sideways at once (a mouth coming into view); a sharp bend's next leg stays off
         a = min(1.0, max(self._s - self._ref_s, 0.0) / self.p["junction_memory"])
         self._ref_s = self._s
         if angle_between(dm, self.reference[1]) < math.pi / 2:

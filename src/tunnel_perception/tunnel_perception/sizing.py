@@ -9,11 +9,13 @@ cross-section is whole, whatever the tunnel's size and the camera's field of vie
 
 - candidate distances from ``d1`` outwards every ``sizing_step`` metres, up to ``sizing_reach``
   tunnel radii (and the range): the first whose section surrounds the vehicle's heading line
-  (no empty angle around it wider than ``sizing_max_gap``), and from which all
-  N sections at their configured spacing are whole, is D_1; the spacing is compressed when the
-  last would lie beyond what W_s holds (the local map's radius). The local map fills the near
-  sections with walls seen from farther back, so in flight D_1 comes back to ``d1``; at the
-  start, or from one frame, it lies where the camera sees the whole ring;
+  (no empty angle around it wider than ``sizing_max_gap``) is D_1, and D_N lies at the configured
+  spacing from it. The spacing is compressed when the last would lie beyond what W_s holds (the
+  local map's radius), or to the last whole section before an incomplete one: a branch's mouth.
+  The sections never jump past a mouth (beyond it a crossing's floor and roof, stretching to
+  both sides, look like a whole section, and its gravity centre lies in the crossing). The local
+  map fills the near sections with walls seen from farther back, so in flight D_1 comes back to
+  ``d1``; at the start, or from one frame, it lies where the camera sees the whole ring;
 - D_1 moves out at once (an incomplete section is never used) and back in by at most
   ``sizing_step`` a cycle (no jumps of the goal);
 - the tunnel radius rho (the median distance of a whole section's points from its centre,
@@ -22,9 +24,8 @@ cross-section is whole, whatever the tunnel's size and the camera's field of vie
   the ladder, the junction gate (:mod:`tunnel_perception.junctions`) and the range:
   max(``max_range``, the distance to the corners of the farthest section) up to
   ``sizing_range_max``;
-- no set of N whole sections: D_1 at the nearest whole one; no whole section anywhere (a
-  tunnel's open end, an open space): the configured distances, and step 9 or the junction
-  policy decides.
+- no whole section anywhere (a tunnel's open end, an open space): the configured distances, and
+  step 9 or the junction policy decides.
 
 ``section_sizing = fixed`` keeps ``d1``, ``d2`` (or ``distances``) and ``max_range`` as given: the
 paper's exact method.
@@ -141,7 +142,7 @@ class SectionSizer:
         far = max(base[0], min(p["sizing_reach"] * rho, far))
         span = float(base[-1] - base[0])
         ladder = np.arange(base[0], far + 1e-9, p["sizing_step"])
-        target = float(base[0])
+        target, last_whole = float(base[0]), None
         if ladder.size:
             sec = extract_sections(W, np.zeros(3), F, ladder, epsilon, p["sizing_range_max"])
             line = np.zeros(3)
@@ -153,22 +154,20 @@ class SectionSizer:
                     known[i] = bool(sec.counts[i] >= min_points and largest_gap(sec.section(i), line, F) <= gap + 1e-9)
                 return known[i]
 
-            nearest = None
-            for i in range(ladder.size):
-                if not whole(i):
-                    continue
-                nearest = i if nearest is None else nearest
-                # every section whole: D_1 here, D_N at its spacing (compressed to stay within reach)
-                last = min(ladder[i] + span, far)
-                if all(whole(j) for j in np.flatnonzero((ladder >= ladder[i] - 1e-9) & (ladder <= last + 1e-9))):
-                    target = float(ladder[i])
-                    break
-            else:
-                if nearest is not None:  # no whole set: at least the nearest section whole
-                    target = float(ladder[nearest])
+            first = next((i for i in range(ladder.size) if whole(i)), None)
+            if first is not None:
+                # D_1 at the nearest whole section, D_N at its spacing (compressed to stay within reach),
+                # or at the last whole one before an incomplete one: a branch's mouth, which the
+                # sections must not jump past (beyond it lie the junction's own sections)
+                target = float(ladder[first])
+                ahead = np.flatnonzero((ladder > target + 1e-9) & (ladder <= min(target + span, far) + 1e-9))
+                gap_at = next((int(j) for j in ahead if not whole(int(j))), None)
+                if gap_at is not None and gap_at - 1 > first:
+                    last_whole = float(ladder[gap_at - 1])
         # out at once (never an incomplete section), back in one step a cycle (no jumps of the goal)
         self.d1 = target if target >= self.d1 else max(target, self.d1 - p["sizing_step"])
-        scale = 1.0 if span <= 0 else min(1.0, max(far - self.d1, 0.0) / span)
+        top = far if last_whole is None else max(min(far, last_whole), self.d1)
+        scale = 1.0 if span <= 0 else min(1.0, max(top - self.d1, 0.0) / span)
         distances = self.d1 + (base - base[0]) * scale
         if span > 0 and distances[-1] - distances[0] < 1e-6:  # no room at all: the configured ones
             distances = base.copy()
