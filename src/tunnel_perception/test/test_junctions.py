@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from tunnel_common.geometry import unit
 from tunnel_perception.junctions import (
     GATE_MEMORY,
     PROBE_REACH,
@@ -151,22 +150,6 @@ def test_the_reference_line_does_not_follow_a_g1_pulled_sideways_at_once():
         p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
         p.accept(pulled, pulled + np.array([0.5, 0.0, 0.0]))
     assert p.reference[0][1] == pytest.approx(-0.6)  # followed after junction_memory (3 m) of travel
-
-
-def test_in_a_junction_no_section_point_lies_where_the_line_meets_its_plane_far_away():
-    """Straight on, a section whose corridor points do not surround the line takes the line's point
-    in its plane; sliced across the line (F 79 deg off it) that point lies metres outside the
-    section (a campaign's X junction: a G1 75 m away, flown at 3 m/s into a wall). It has none."""
-    world = t_junction(centre_x=4.0)
-    p = policy()
-    fly(p, world, np.arange(0.0, 3.6, 0.1))
-    assert p.state.mode == "junction"
-    across = unit(np.array([0.2, 1.0, 0.0]))
-    sec, g = sections(world, np.array([3.6, 0.0, 0.0]), across)
-    chosen = p.select(sec, g, 5)
-    gate = p._lines()[2]
-    ok = np.isfinite(chosen[:, 0])
-    assert np.all(np.linalg.norm(chosen[ok] - sec.origins[ok], axis=1) <= gate + 1e-9), chosen
 
 
 def test_told_left_it_turns_into_the_branch_once_abreast_of_it():

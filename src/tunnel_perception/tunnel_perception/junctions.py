@@ -481,8 +481,7 @@ class RoutePolicy:
     def _corridor(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
                   min_points: int) -> np.ndarray:
         """M3 straight on: per section the centroid of its corridor points when they surround the line,
-        else the line's point in the section's plane; none when that point lies farther than the gate
-        from the section's origin."""
+        else the line's point in the section's plane."""
         j = self.junction
         keep = off_line_sq(sec.points, point, direction) <= gate * gate
         out = np.full((sec.counts.size, 3), np.nan)
@@ -492,10 +491,6 @@ class RoutePolicy:
             sel = keep & (sec.labels == i)
             pts = sec.points[sel]
             on_line = line_plane_intersection(point, direction, sec.origins[i], F)
-            if np.linalg.norm(on_line - sec.origins[i]) > gate:
-                # F turned across the line: it meets this plane far outside the section (a G1 tens of
-                # metres away, flown at once), so the section has no point
-                continue  # (out[i] stays NaN; no evidence of an open space either)
             if len(pts) >= min_points and angular_coverage(pts, point, direction) >= self.p["open_coverage"]:
                 centre = _angular_centre(pts, F)
                 # a corridor centre pulled off the line (a branch's floor in the corridor) is not used
