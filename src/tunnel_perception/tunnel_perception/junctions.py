@@ -380,8 +380,8 @@ class RoutePolicy:
             return  # pulled sideways at once (a mouth coming into view); a sharp bend's next leg stays off
         a = min(1.0, max(self._s - self._ref_s, 0.0) / self.p["junction_memory"])
         self._ref_s = self._s
-        if angle_between(dm, self.reference[1]) < math.pi / 2:
-            self.reference = (g1m, unit((1 - a) * self.reference[1] + a * dm))
+        if angle_between(dm, direction) < math.pi / 2:
+            self.reference = (g1m, unit((1 - a) * direction + a * dm))
 
     def corridor_closed(self) -> None:
         """This cycle's straight corridor met a wall (step 8 found no clear path along it, and the

@@ -43,19 +43,20 @@ def receive(conn, kind: str, timeout: float = 15.0, condition=None):
     raise AssertionError(f"no {kind} within {timeout} s")
 
 
-def command(conn, cmd: int, *params: float, seen: list | None = None):
-    """Send a COMMAND_LONG and return its ACK; messages received meanwhile go to ``seen``."""
+def command(conn, cmd: int, *params: float, seen: list | None = None, between=None, poll: float = 0.1):
+    """Send a COMMAND_LONG and return its ACK; messages received meanwhile go to ``seen``;
+    ``between()`` runs after every wait of ``poll`` s that brought no ACK."""
     p = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(1, 1, cmd, 0, *p)
     deadline = time.monotonic() + 15.0  # liveness: the ACK comes in milliseconds
     while time.monotonic() < deadline:
-        msg = conn.recv_match(blocking=True, timeout=0.1)
-        if msg is None:
-            continue
-        if msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+        msg = conn.recv_match(blocking=True, timeout=poll)
+        if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
             return msg
-        if seen is not None:
+        if msg is not None and seen is not None:
             seen.append(msg)
+        if between is not None:
+            between()
     raise AssertionError(f"no COMMAND_ACK for {cmd}")
 
 
@@ -103,14 +104,18 @@ def test_commands_are_acked_with_reasons(fcu, client):
     assert fcu.snapshot().armed
 
 
+def level_target(client, thrust: float) -> None:
+    """One level attitude target (facing north) at ``thrust``."""
+    client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
+
+
 def stream_until(client, done, thrust: float, timeout: float = 15.0) -> int:
     """Level attitude targets at about 50 Hz until ``done()`` (the FCU's own state), at most
     ``timeout`` s; returns how many were sent."""
-    q_up = [1.0, 0.0, 0.0, 0.0]  # level, facing north
     sent, deadline = 0, time.monotonic() + timeout
     while not done():
         assert time.monotonic() < deadline, f"not done after {sent} setpoints"
-        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
+        level_target(client, thrust)
         sent += 1
         time.sleep(0.02)
     return sent
@@ -121,18 +126,15 @@ def command_streaming(client, thrust: float, cmd: int, *params: float):
     (an offboard client never pauses its stream: PX4 judges the proof of life when it handles the
     command, which on a loaded machine can be later than the last setpoint before it); returns
     (the ACK, how many setpoints were sent)."""
-    q_up = [1.0, 0.0, 0.0, 0.0]
-    p = list(params) + [0.0] * (7 - len(params))
-    client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
-    client.mav.command_long_send(1, 1, cmd, 0, *p)
-    sent, deadline = 1, time.monotonic() + 15.0  # liveness: the ACK comes in milliseconds
-    while time.monotonic() < deadline:
-        msg = client.recv_match(blocking=True, timeout=0.02)
-        if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
-            return msg, sent
-        client.mav.set_attitude_target_send(0, 1, 1, 0b00000111, q_up, 0, 0, 0, thrust)
-        sent += 1
-    raise AssertionError(f"no COMMAND_ACK for {cmd}")
+    sent = [0]
+
+    def one() -> None:
+        level_target(client, thrust)
+        sent[0] += 1
+
+    one()
+    ack = command(client, cmd, *params, between=one, poll=0.02)
+    return ack, sent[0]
 
 
 def test_attitude_setpoints_fly_the_model_in_offboard(fcu, client):
