@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from tunnel_bench.flights import MINE, _row, flight_worlds, fly_world
+from tunnel_bench.flights import MINE, _cycle_row, _row, flight_worlds, fly_world
 
 
 def test_the_family_is_flown_and_the_mine_only_when_its_map_is_there(tmp_path):
@@ -37,3 +37,10 @@ def test_a_world_that_cannot_be_flown_is_a_row_that_says_why(tmp_path):
     assert "does not exist" in r["error"]
     row = _row(r)
     assert math.isnan(row.value) and row.note.startswith("not flown:")
+
+
+def test_the_mine_flight_reports_its_perception_cycle_time():
+    row = _cycle_row({"world": f"/d/{MINE}", "cycle_ms": {"p50": 4.2, "p99": 8.8}})
+    assert row.name.endswith("perception cycle p50 / p99") and row.value == 4.2 and row.unit == "ms"
+    assert "p99 8.80 ms" in row.note and "<= 5 ms" in row.target
+    assert _cycle_row({"world": f"/d/{MINE}", "cycle_ms": None}) is None

@@ -4,7 +4,8 @@ Each world is flown as ``./tunnelnav sim --world W --model quadrotor`` would fly
 D435 (``rig1_d435``), the default parameters plus the world's sidecar, in simulated time (so the
 figures do not move with the machine's load; only the bench's own duration does). A row per world:
 the share of its axis flown, and in the note the RMS distance from the axis, the closest approach
-while airborne, whether it collided, the mean speed and why the flight ended.
+while airborne, whether it collided, the mean speed and why the flight ended; and the mine
+flight's perception cycle time (wall clock).
 """
 
 from __future__ import annotations
@@ -51,7 +52,19 @@ def fly_world(world: str, root: str) -> dict[str, Any]:
     return {"world": world, "collided": bool(s["collided"]), "fraction": s.get("progress_fraction"),
             "rms": s.get("axis_offset_rms_m"), "clearance": s.get("min_true_distance_airborne_m"),
             "speed": s.get("autonomous_mean_speed_m_s"), "time": s.get("flight_time_s"),
-            "d_safe": s.get("d_safe_m"), "ended": perception.get("termination") or "time limit"}
+            "d_safe": s.get("d_safe_m"), "ended": perception.get("termination") or "time limit",
+            "cycle_ms": perception.get("cycle_ms")}
+
+
+def _cycle_row(r: dict[str, Any]) -> BenchResult | None:
+    """The mine flight's perception cycles (wall clock: the one figure here that moves with load)."""
+    cycle = r.get("cycle_ms")
+    if not cycle:
+        return None
+    return BenchResult("flights", f"{Path(r['world']).stem}: perception cycle p50 / p99", cycle["p50"], "ms",
+                       "<= 5 ms, <= 10 ms", f"p99 {cycle['p99']:.2f} ms; one 640x480 D435 frame a cycle into the "
+                       "local map, its query, sizing, junctions, steps 2-9; wall clock, one thread, beside the "
+                       "other flights")
 
 
 def _row(r: dict[str, Any]) -> BenchResult:
@@ -84,7 +97,10 @@ def bench_flights() -> list[BenchResult]:
             results[futures[done]] = r
             print(f"bench flights: {Path(r['world']).stem} flown ({len(results)}/{len(worlds)})", file=sys.stderr,
                   flush=True)
-    return [_row(results[w]) for w in worlds]
+    rows = [_row(results[w]) for w in worlds]
+    mine = next((results[w] for w in worlds if Path(w).name == MINE), None)
+    cycle = _cycle_row(mine) if mine is not None and "error" not in mine else None
+    return rows + ([cycle] if cycle is not None else [])
 
 
 BENCHES = {"flights": bench_flights}

@@ -138,7 +138,12 @@ def bench_graph_latency() -> list[BenchResult]:
     est = seen.get("estimate", {})
     if "latency_ms_p50" in est:
         rows.append(BenchResult("graph", "perception_node estimate p50 / p99", float(est["latency_ms_p50"]), "ms", "",
-                                f"p99 {float(est['latency_ms_p99']):.1f} ms; its status, the last 200 clouds"))
+                                f"p99 {float(est['latency_ms_p99']):.1f} ms; steps 2-9; its status, the last 200 "
+                                "clouds"))
+    if "cycle_ms_p50" in est:
+        rows.append(BenchResult("graph", "perception_node cycle p50 / p99", float(est["cycle_ms_p50"]), "ms",
+                                "<= 5 ms", f"p99 {float(est['cycle_ms_p99']):.1f} ms (target <= 10 ms); map insert "
+                                "and query, sizing, junctions, steps 2-9; its status, the last 200 clouds"))
     lat_axis_ms = np.array([a - st for a, st in axes if measure_from <= a <= measure_to]) * 1e3
     rows.append(BenchResult("graph", "cloud stamp -> /perception/axis p50 / p95", float(np.percentile(lat_axis_ms, 50)),
                             "ms", "", f"p95 {np.percentile(lat_axis_ms, 95):.1f} ms; DDS + perception"))
@@ -170,7 +175,7 @@ def observe(out: Path, settle_s: float = 1.0, window_s: float = 15.0, timeout_s:
 
     def on_status(m: DiagnosticStatus) -> None:
         if window is not None and time.time() <= window[1]:
-            estimate.update({kv.key: kv.value for kv in m.values if kv.key.startswith("latency_ms")})
+            estimate.update({kv.key: kv.value for kv in m.values if kv.key.startswith(("latency_ms", "cycle_ms"))})
     node.create_subscription(Header, "/perception/heartbeat",
                              lambda m: arrivals.append((time.time(), stamp_to_seconds(m.stamp))), SENSOR_QOS)
     node.create_subscription(PoseStamped, "/perception/axis",

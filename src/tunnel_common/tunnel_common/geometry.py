@@ -19,7 +19,8 @@ ArrayLike = np.ndarray | list[float] | tuple[float, ...]
 def unit(v: ArrayLike) -> np.ndarray:
     """``v / ||v||``; raises ValueError for a zero (or non-finite) vector."""
     v = np.asarray(v, dtype=float)
-    n = float(np.linalg.norm(v))
+    flat = v.ravel()
+    n = math.sqrt(float(flat.dot(flat)))  # numpy.linalg.norm's own sum, without its ~3 us a call
     if not math.isfinite(n) or n < 1e-12:
         raise ValueError(f"cannot normalise vector {v.tolist()}")
     return v / n
@@ -27,8 +28,8 @@ def unit(v: ArrayLike) -> np.ndarray:
 
 def cross(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """a x b of two 3-vectors (numpy.cross's axis handling costs ~20 us a call, ten times this)."""
-    a0, a1, a2 = (float(x) for x in a)
-    b0, b1, b2 = (float(x) for x in b)
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 

@@ -44,6 +44,7 @@ def test_a_cloud_in_the_optical_frame_and_the_same_cloud_in_base_link_give_the_s
         np.testing.assert_allclose(out.result.g1, expected.g1, atol=1e-3)
         np.testing.assert_allclose(out.result.g2, expected.g2, atol=1e-3)
         assert out.stamp_ns == 5 * NS
+        assert out.cycle_s >= out.result.latency_s > 0  # the whole cycle holds steps 2-9
 
 
 def test_a_cloud_in_another_frame_is_refused_naming_the_parameters():

@@ -60,3 +60,32 @@ def test_slab_candidates_is_a_superset():
     full = extract_sections(pts, c, F, [1.0, 3.0], 0.1, 8.0)
     assert np.array_equal(sec.counts, full.counts)
     assert np.allclose(sec.centroids, full.centroids)
+
+
+def _eq10(pts, c, F, D, eps, d_sensing):
+    """Eq. (10) read literally: per plane, the points within eps of it (and of d_sensing)."""
+    rel = pts - c
+    s = rel @ F
+    near = np.einsum("ij,ij->i", rel, rel) <= d_sensing**2
+    return [pts[near & (np.abs(s - d) <= eps)] for d in D]
+
+
+@pytest.mark.parametrize("distances", [
+    [1.0, 3.0],  # the robust pipeline's few planes (every point tested against each)
+    np.arange(0.5, 6.0, 0.25).tolist(),  # the sizer's ladder: planes closer than 2 epsilon
+    [4.0, 0.7, 2.2, 2.25, 5.9, 1.1, 3.3, 0.72, 2.9],  # unsorted, uneven, nearly coincident
+])
+def test_sections_are_eq10_point_for_point(distances):
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-8, 8, size=(30000, 3))
+    pts[:5000, 0] = np.round(pts[:5000, 0] * 20) / 20  # points on the slab edges
+    c, F = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    for eps in (0.05, 0.1, 0.3):
+        sec = extract_sections(pts, c, F, distances, eps, 7.0)
+        want = _eq10(pts, c, F, np.asarray(distances), eps, 7.0)
+        assert sec.counts.tolist() == [len(w) for w in want]
+        for i, w in enumerate(want):
+            assert np.array_equal(sec.section(i), w)  # the same points, in the cloud's order
+            assert np.all(sec.labels[np.sum(sec.counts[:i]):np.sum(sec.counts[:i + 1])] == i)
+            if len(w):
+                assert np.allclose(sec.centroids[i], w.mean(axis=0), atol=1e-12)

@@ -42,8 +42,9 @@ clock, the bag's, the simulation's (``now``, seconds); stamps are integer nanose
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -124,6 +125,7 @@ class PerceptionOutput:
     terminated_now: bool
     route: RouteState | None = None  # the junction policy's state (None: no pose at the stamp)
     reason: str = ""  # why it terminated
+    cycle_s: float = 0.0  # the whole cycle: map insert and query, sizing, junctions, steps 2-9 (result.latency_s)
 
 
 @dataclass(frozen=True)
@@ -307,6 +309,11 @@ class PerceptionCore:
 
     def process(self, now: float) -> PerceptionOutput | None:
         """One estimate on the newest clouds, if any camera has a new one (no rate budget: see poll)."""
+        t0 = time.perf_counter()
+        out = self._process(now)
+        return None if out is None else replace(out, cycle_s=time.perf_counter() - t0)
+
+    def _process(self, now: float) -> PerceptionOutput | None:
         if all(s.processed for s in self.slots.values()):
             return None
         views, stamp = self._views()

@@ -117,12 +117,21 @@ def wide_points(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: f
     near = off_line_sq(sec.points, point, direction) <= gate * gate
     normal = sec.origins[-1] - sec.origins[0] if sec.counts.size > 1 else direction
     normal = unit(normal) if np.linalg.norm(normal) > 1e-9 else direction
-    for i in range(sec.counts.size):
-        sel = sec.labels == i
-        inside = sel & near
-        centre = sec.points[inside if np.any(inside) else sel].mean(axis=0) if np.any(sel) else point
-        wide[sel] = off_line_sq(sec.points[sel], centre, normal) > gate * gate
+    end = 0
+    for n in sec.counts.tolist():  # the points are grouped by section, in section order
+        start, end = end, end + n
+        if n == 0:
+            continue
+        pts, inside = sec.points[start:end], near[start:end]
+        centre = (pts[inside] if inside.any() else pts).mean(axis=0)
+        wide[start:end] = off_line_sq(pts, centre, normal) > gate * gate
     return wide
+
+
+def junction_sections(sec: Sections, wide: np.ndarray, fraction: float) -> np.ndarray:
+    """Per section, whether more than ``fraction`` of its points are ``wide`` (:func:`wide_points`)."""
+    n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
+    return n_wide > fraction * sec.counts
 
 
 def is_recentred_junction(sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
@@ -130,9 +139,7 @@ def is_recentred_junction(sec: Sections, point: np.ndarray, direction: np.ndarra
     """:func:`is_junction` against each section's own tunnel line (:func:`wide_points`), on the
     nearest section only by default: a far plane cuts a bend so obliquely that its ring stretches
     past the gate, the nearest one meets a branch all the same (a little later)."""
-    wide = wide_points(sec, point, direction, gate)
-    n_wide = np.bincount(sec.labels[wide], minlength=sec.counts.size)
-    over = n_wide > fraction * sec.counts
+    over = junction_sections(sec, wide_points(sec, point, direction, gate), fraction)
     return bool(over[0] if nearest_only else np.any(over))
 
 
@@ -336,12 +343,11 @@ class RoutePolicy:
         if not self.p["junctions"] or self.reference is None or self.ended:
             return
         point, direction, gate = self._lines()
-        p = self.p
-        wide = is_recentred_junction(probe, point, direction, gate, p["junction_fraction"])
+        wide = wide_points(probe, point, direction, gate)
+        over = junction_sections(probe, wide, self.p["junction_fraction"])  # :func:`is_recentred_junction`
         # a branch already in the farther probe sections: the reference line must not follow their pull
-        self._wide_ahead = is_recentred_junction(probe, point, direction, gate, p["junction_fraction"],
-                                                 nearest_only=False)
-        self._track(wide, probe, point, direction, gate)
+        self._wide_ahead = bool(np.any(over))
+        self._track(bool(over[0]), probe, point, direction, wide)
 
     def select(self, sec: Sections, g: np.ndarray, min_points: int) -> np.ndarray:
         """The centroids to estimate from (N, 3; NaN: none) given this cycle's sections and their
@@ -412,7 +418,8 @@ class RoutePolicy:
         point, direction = self.reference
         return _to_body(R, t, point), R.T @ direction
 
-    def _track(self, wide: bool, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> None:
+    def _track(self, wide: bool, sec: Sections, point: np.ndarray, direction: np.ndarray,
+               wide_points: np.ndarray) -> None:
         p, rho, s = self.p, self._radius, self._s
         j = self.junction
         if wide and j is None:
@@ -425,7 +432,7 @@ class RoutePolicy:
         j.near = set()
         if wide:
             j.narrow_since = None
-            self._openings(sec, point, direction, gate)
+            self._openings(sec, point, direction, wide_points)
         elif j.narrow_since is None:
             j.narrow_since = s
         if j.narrow_since is not None and s - j.narrow_since >= p["junction_exit"] * rho:
@@ -438,15 +445,14 @@ class RoutePolicy:
         if j.route != "straight" and self.turn is None:
             self._maybe_turn(j, rho)
 
-    def _openings(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float) -> None:
-        """The sides of the reference line with wide points: their running sum (map), and whether
-        the nearest section still shows them."""
+    def _openings(self, sec: Sections, point: np.ndarray, direction: np.ndarray, wide: np.ndarray) -> None:
+        """The sides of the reference line with wide points (:func:`wide_points`): their running sum
+        (map), and whether the nearest section still shows them."""
         R, t = self._pose
         j = self.junction
-        wide = wide_points(sec, point, direction, gate)
         if not np.any(wide):
             return
-        wide &= sec.labels == 0  # the nearest section sweeps across the branch's mouth
+        wide = wide & (sec.labels == 0)  # the nearest section sweeps across the branch's mouth
         if not np.any(wide):
             return
         pts, labels = sec.points[wide], sec.labels[wide]

@@ -197,14 +197,25 @@ def knn_in_ball(points, around, at, k):
     n = points.shape[0]
     k = min(k, n)
     d2 = np.empty(n)
+    # the search ball starts at 4 times the distance of the (k+1)-th point nearest to ``around``,
+    # kept by insertion while the distances are computed (one pass, no partition of all of them)
+    nearest = np.full(min(k, n - 1) + 1, np.inf)
+    last = nearest.size - 1
     for j in range(n):
         e0, e1, e2 = points[j, 0] - around[0], points[j, 1] - around[1], points[j, 2] - around[2]
-        d2[j] = e0 * e0 + e1 * e1 + e2 * e2
+        d = e0 * e0 + e1 * e1 + e2 * e2
+        d2[j] = d
+        if d < nearest[last]:
+            p = last
+            while p > 0 and nearest[p - 1] > d:
+                nearest[p] = nearest[p - 1]
+                p -= 1
+            nearest[p] = d
     reach = 0.0
     for i in range(at.shape[0]):
         e0, e1, e2 = at[i, 0] - around[0], at[i, 1] - around[1], at[i, 2] - around[2]
         reach = max(reach, np.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
-    radius = reach + 4.0 * np.sqrt(np.partition(d2, min(k, n - 1))[min(k, n - 1)])
+    radius = reach + 4.0 * np.sqrt(nearest[last])
     out = np.empty((at.shape[0], k), dtype=np.int64)
     best = np.empty(k)
     while True:
@@ -1163,8 +1174,8 @@ def _brick_voxel(vsum, bi, lv, bx, by, bz, mv):
 def map_query(table, state, voxel, M, o, max_range, F, lo, hi, band):
     """The (m, 3) voxel centroids p = M q + o (q: grid coordinates; M, o: grid -> base_link)
     with |p| <= max_range and, with ``band``, lo <= p . F <= hi. Bricks wholly outside are
-    passed over, bricks wholly inside need no test per voxel; the voxels of the others are
-    tested twice (count, then write), so that the output is allocated once at its size."""
+    passed over, bricks wholly inside need no test per voxel; the output is allocated once for
+    the voxels of the bricks met and the rows written returned (one pass over the voxels)."""
     bkeys, bcount, vsum, bmask = table[1], table[2], table[5], table[7]
     nb = state[0]
     half = 0.5 * BRICK * voxel
@@ -1173,7 +1184,7 @@ def map_query(table, state, voxel, M, o, max_range, F, lo, hi, band):
     mv = (M * voxel).astype(np.float32)
     corner = np.empty((nb, 3))
     take = np.zeros(nb, dtype=np.int8)  # 0: no, 1: every voxel inside, 2: test each
-    total = 0
+    bound = 0
     for bi in range(nb):
         g0, g1, g2 = _brick_corner(bkeys[bi], voxel)
         bx = M[0, 0] * g0 + M[0, 1] * g1 + M[0, 2] * g2 + o[0]
@@ -1192,20 +1203,9 @@ def map_query(table, state, voxel, M, o, max_range, F, lo, hi, band):
             if s + reach < lo or s - reach > hi:
                 continue
             inside = inside and lo <= s - reach and s + reach <= hi
-        if inside:
-            take[bi] = 1
-            total += bcount[bi]
-            continue
-        take[bi] = 2
-        bits = bmask[bi]
-        while bits != 0:
-            lv = _lowest_bit(bits)
-            bits &= bits - 1
-            x, y, z = _brick_voxel(vsum, bi, lv, bx, by, bz, mv)
-            s = x * F[0] + y * F[1] + z * F[2]
-            if x * x + y * y + z * z <= r2 and (not band or (lo <= s and s <= hi)):
-                total += 1
-    out = np.empty((total, 3))
+        take[bi] = 1 if inside else 2
+        bound += bcount[bi]
+    out = np.empty((bound, 3))
     m = 0
     for bi in range(nb):
         if take[bi] == 0:
@@ -1222,7 +1222,7 @@ def map_query(table, state, voxel, M, o, max_range, F, lo, hi, band):
                     continue
             out[m, 0], out[m, 1], out[m, 2] = x, y, z
             m += 1
-    return out
+    return out[:m]
 
 
 @numba.njit(cache=True, nogil=True)

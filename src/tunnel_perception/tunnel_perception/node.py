@@ -79,7 +79,8 @@ class PerceptionNode(Node):
         self.warnings = WarningThrottle(self.get_logger().warning, values["warn_period"])
         kernels.warm_up(say=progress_logger(self).info)  # the core's estimator would, silently
         self.core = PerceptionCore(values, self.mounts, warn=self.warnings.warn)
-        self.latency = LatencyStats()
+        self.latency = LatencyStats()  # steps 2-9 of each estimate
+        self.cycle = LatencyStats()  # each whole cycle: map insert and query, sizing, junctions, steps 2-9
 
         for m in self.mounts:
             # raw: the CDR bytes, read in place (cloud_from_cdr) instead of two more copies of the
@@ -162,6 +163,7 @@ class PerceptionNode(Node):
     def _publish(self, out: PerceptionOutput) -> None:
         result, stamp, frame = out.result, _stamp(out.stamp_ns), self.p["base_frame"]
         self.latency.add(result.latency_s)
+        self.cycle.add(out.cycle_s)
         if result.valid:
             self.axis_pub.publish(axis_pose(result, stamp, frame))
         if out.route is not None and out.route.describe() != self._junction:
@@ -181,6 +183,8 @@ class PerceptionNode(Node):
         level, message, values = self.core.status(self._now())
         values["latency_ms_p50"] = self.latency.percentile(50)
         values["latency_ms_p99"] = self.latency.percentile(99)
+        values["cycle_ms_p50"] = self.cycle.percentile(50)
+        values["cycle_ms_p99"] = self.cycle.percentile(99)
         return level, message, values
 
 

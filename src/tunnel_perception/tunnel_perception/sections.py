@@ -60,21 +60,25 @@ def extract_sections(
     F = np.asarray(F, dtype=float).reshape(3)
     pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
     r2 = np.inf if d_sensing is None else float(d_sensing) ** 2
-    idx, labels, counts, sums = _kernel()(pts, c, F, distances, float(epsilon), r2)
+    members, labels, counts, sums = _kernel()(pts, c, F, distances, float(epsilon), r2)
     centroids = np.full((distances.size, 3), np.nan)
     ok = counts > 0
     centroids[ok] = sums[ok] / counts[ok, None]
-    return Sections(distances, section_origins(c, F, distances), labels, pts[idx], counts, centroids)
+    return Sections(distances, section_origins(c, F, distances), labels, members, counts, centroids)
 
 
 _KERNEL = None
+#: Up to this many planes every band point is tested against each; more (the sizer's ladder) are
+#: searched for the few near a point.
+SCAN_ALL = 6
 
 
 def _kernel():
     """The compiled eq. (10) (numba, imported on first use: nodes that never slice load no
-    JIT): ``section_members(points, c, F, D, epsilon, r2)`` -> (indices grouped by section,
-    ascending within one; their section labels; points per section; (N, 3) sums), in one pass
-    over the points and one over those in the band D_1 - epsilon .. D_N + epsilon."""
+    JIT): ``section_members(points, c, F, D, epsilon, r2)`` -> (the points of the sections,
+    grouped by section and in input order within one; their section labels; points per
+    section; (N, 3) sums), in one pass over the points and one over those in the band
+    D_1 - epsilon .. D_N + epsilon."""
     global _KERNEL
     if _KERNEL is None:
         import numba
@@ -82,7 +86,11 @@ def _kernel():
         @numba.njit(cache=True, nogil=True)
         def section_members(points, c, F, D, eps, r2):
             n, k = points.shape[0], D.size
-            lo, hi = D.min() - eps, D.max() + eps
+            if k == 0:
+                return np.empty((0, 3)), np.empty(0, dtype=np.int32), np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+            order = np.argsort(D, kind="mergesort")
+            Ds = D[order]
+            lo, hi = Ds[0] - eps, Ds[k - 1] + eps
             near = np.empty(n, dtype=np.int64)
             s_near = np.empty(n)
             m = 0
@@ -92,25 +100,73 @@ def _kernel():
                 if lo <= s <= hi and e0 * e0 + e1 * e1 + e2 * e2 <= r2:
                     near[m], s_near[m] = j, s
                     m += 1
+            if k <= SCAN_ALL:  # each plane against every band point: a scan the compiler vectorises
+                counts = np.zeros(k, dtype=np.int64)
+                for i in range(k):
+                    for q in range(m):
+                        counts[i] += abs(s_near[q] - D[i]) <= eps
+                out = np.empty((counts.sum(), 3))
+                out_labels = np.empty(out.shape[0], dtype=np.int32)
+                sums = np.zeros((k, 3))
+                at = 0
+                for i in range(k):
+                    for q in range(m):
+                        if abs(s_near[q] - D[i]) <= eps:
+                            j = near[q]
+                            out[at, 0], out[at, 1], out[at, 2] = points[j, 0], points[j, 1], points[j, 2]
+                            out_labels[at] = i
+                            sums[i, 0] += points[j, 0]
+                            sums[i, 1] += points[j, 1]
+                            sums[i, 2] += points[j, 2]
+                            at += 1
+                return out, out_labels, counts, sums
+            # many planes (the sizer's ladder): a point can meet a window of `span` sorted planes
+            # from first[q], its start found from where evenly spaced planes would put it (one
+            # early, for rounding) and walked to the first within eps (any spacing). Each pair is
+            # tested exactly as eq. (10) reads, without a branch: (plane, point) pairs are written
+            # always and kept by the test, then grouped by plane in point order.
+            span = 1
+            for i in range(k):
+                e = i
+                while e < k and Ds[e] <= Ds[i] + 2.0 * eps * (1.0 + 1e-9) + 1e-12:
+                    e += 1
+                span = max(span, e - i + 1)
+            span = min(span, k)
+            inv_step = (k - 1) / (Ds[k - 1] - Ds[0]) if Ds[k - 1] > Ds[0] else 0.0
+            pair_plane = np.empty(m * span + 1, dtype=np.int64)
+            pair_point = np.empty(m * span + 1, dtype=np.int64)
+            n_pairs = 0
             counts = np.zeros(k, dtype=np.int64)
-            for i in range(k):
-                for q in range(m):
-                    if abs(s_near[q] - D[i]) <= eps:
-                        counts[i] += 1
-            idx = np.empty(counts.sum(), dtype=np.int64)
-            labels = np.empty(idx.size, dtype=np.int32)
+            for q in range(m):
+                s, t = s_near[q], s_near[q] - eps
+                a = min(max(int((t - Ds[0]) * inv_step), 0), k - 1)
+                while a > 0 and Ds[a - 1] >= t:
+                    a -= 1
+                while a < k and Ds[a] < t:
+                    a += 1
+                a0 = min(max(a - 1, 0), k - span)
+                for a in range(a0, a0 + span):
+                    i = order[a]
+                    pair_plane[n_pairs], pair_point[n_pairs] = i, near[q]
+                    inside = abs(s - Ds[a]) <= eps
+                    counts[i] += inside
+                    n_pairs += inside
+            at = np.zeros(k, dtype=np.int64)
+            for i in range(1, k):
+                at[i] = at[i - 1] + counts[i - 1]
+            out = np.empty((n_pairs, 3))
+            out_labels = np.empty(n_pairs, dtype=np.int32)
             sums = np.zeros((k, 3))
-            at = 0
-            for i in range(k):
-                for q in range(m):
-                    if abs(s_near[q] - D[i]) <= eps:
-                        j = near[q]
-                        idx[at], labels[at] = j, i
-                        sums[i, 0] += points[j, 0]
-                        sums[i, 1] += points[j, 1]
-                        sums[i, 2] += points[j, 2]
-                        at += 1
-            return idx, labels, counts, sums
+            for e in range(n_pairs):  # in point order: so within a section, and summed in that order
+                i, j = pair_plane[e], pair_point[e]
+                x, y, z = points[j, 0], points[j, 1], points[j, 2]
+                out[at[i], 0], out[at[i], 1], out[at[i], 2] = x, y, z
+                out_labels[at[i]] = i
+                at[i] += 1
+                sums[i, 0] += x
+                sums[i, 1] += y
+                sums[i, 2] += z
+            return out, out_labels, counts, sums
 
         _KERNEL = section_members
     return _KERNEL

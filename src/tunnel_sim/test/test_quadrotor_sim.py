@@ -27,6 +27,8 @@ def _fly(world: str, tmp_path, duration: float | None = None, **params):
 def test_lab_tunnels_flown_collision_free_with_one_d435(world, tmp_path):
     s = _fly(world, tmp_path)
     assert s["perception"]["cameras"] == ["D435"] and s["perception"]["algorithm"] == "robust"
+    cycle, steps = s["perception"]["cycle_ms"], s["perception"]["latency_ms"]
+    assert cycle["p99"] >= cycle["p50"] >= steps["p50"] > 0  # the whole cycle holds steps 2-9
     assert not s["collided"], s["stop_reason"]
     assert s["min_true_distance_airborne_m"] > s["vehicle_radius_m"]
     assert s["thrust_max"] <= 0.75

@@ -431,14 +431,17 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
             break
     log.wall_clock_s = time.perf_counter() - wall0
     st = stack.stats
-    lat = np.asarray(st.latency_s) * 1e3
+    def percentiles(seconds: list[float]) -> dict[str, float] | None:
+        ms = np.asarray(seconds) * 1e3
+        return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))} if ms.size else None
+
     log.perception = {
         "algorithm": p["algorithm"], "rig": rig.name, "cameras": [m.model for m in rig.cameras],
         "frames": st.frames, "valid_fraction": st.valid / max(st.frames, 1),
         "adjusted_fraction": st.adjusted / max(st.frames, 1),
         "free_space_fraction": st.free_space / max(st.frames, 1),
-        "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99))} if lat.size
-        else None,
+        "latency_ms": percentiles(st.latency_s),  # steps 2-9
+        "cycle_ms": percentiles(st.cycle_s),  # the whole cycle: map insert and query, sizing, junctions, steps 2-9
         "terminated_cycles": st.terminations, "switched_to_simple": switched_to_simple,
         "navigation": dict(stack.navigation.counts.__dict__),
         "termination": st.termination,

@@ -44,7 +44,8 @@ class StackStats:
     adjusted: int = 0
     free_space: int = 0  # estimates on the free-space path round clutter
     terminations: int = 0
-    latency_s: list[float] = field(default_factory=list)
+    latency_s: list[float] = field(default_factory=list)  # steps 2-9 of each estimate
+    cycle_s: list[float] = field(default_factory=list)  # each whole perception cycle (map, sizing, junctions too)
     route_events: list[tuple[float, str]] = field(default_factory=list)  # (t, the junction state, when it changed)
     termination: str = ""  # why perception terminated (first time)
 
@@ -118,6 +119,7 @@ class SimulatedStack:
         st.free_space += int(r.free_space)
         st.terminations += int(po.terminated)
         st.latency_s.append(r.latency_s)
+        st.cycle_s.append(po.cycle_s)
         if po.route is not None and (not st.route_events or st.route_events[-1][1] != po.route.describe()):
             st.route_events.append((t, po.route.describe()))
         if po.terminated_now:
