@@ -47,6 +47,19 @@ def test_free_cells_keep_d_safe_from_every_point():
     assert np.array_equal(exact.reshape(n, n, n), free)  # and every such cell is free
 
 
+def test_a_point_just_outside_the_grid_still_blocks_the_cells_near_it():
+    """The clearance test reads the points round the grid's box too: a wall just beyond the box
+    blocks the border cells within d_safe of it, as it would the same cells of a larger grid."""
+    cell, n = 0.2, 12
+    origin = np.zeros(3)
+    y, z = np.meshgrid(np.arange(-1.0, 3.4, 0.05), np.arange(-1.0, 3.4, 0.05))
+    wall = np.stack([np.full(y.size, n * cell + 0.1), y.ravel(), z.ravel()], axis=1)  # 0.1 m past the box
+    free = free_space.free_cells(wall, origin, (n, n, n), cell, D_SAFE)
+    larger = free_space.free_cells(wall, origin, (n + 3, n, n), cell, D_SAFE)
+    assert not free[-1].any() and np.array_equal(free, larger[:n])
+    assert free[0].all()
+
+
 def test_the_path_goes_through_the_hole_and_keeps_d_safe():
     """A wall 1.5 m ahead with a 1.6 m square hole off to the side: the path leads through it to the
     target beyond, d_safe from every point of the wall all the way."""

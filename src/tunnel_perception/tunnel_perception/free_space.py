@@ -4,10 +4,12 @@ The sections may show that the tunnel goes on while step 8 has no clear path to 
 the centroids fall beside or behind clutter that straight shifts of the path cannot clear (a
 curtain hanging from the roof with a machine beside it, a pile at a cross-cut's mouth), or too
 few of them are valid. Then :class:`FreeGrid` grids the space around the vehicle and the target
-point, marking every cell whose centre keeps d_safe and half a cell's diagonal from every point
+point: a cell is free when its centre keeps d_safe and half a cell's diagonal from every point
 of W_s (so the moves between neighbouring centres keep d_safe), and :func:`free_space_path`
 finds the shortest 26-connected path from the vehicle to the free cell nearest the target (A*,
-:func:`tunnel_perception.kernels.grid_shortest_path`). Cells that no camera has seen count as
+:func:`tunnel_perception.kernels.free_shortest_path`). Cells are classified only when the
+searches meet them, on the points sorted by cell (a tenth of the grid in a mine drift: the
+section comment of :mod:`tunnel_perception.kernels`). Cells that no camera has seen count as
 free, as everywhere in W_s: the path runs forward, where the camera looks, and every cycle plans
 again from what it has seen since.
 """
@@ -18,8 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
-from scipy.spatial import cKDTree
 
 from tunnel_perception import kernels
 
@@ -36,40 +36,60 @@ def grid_cell(tunnel_radius: float | None, voxel: float) -> float:
 
 
 def free_cells(points: np.ndarray, origin: np.ndarray, shape: tuple[int, int, int], cell: float,
-               d_safe: float, tree: cKDTree | None = None) -> np.ndarray:
+               d_safe: float) -> np.ndarray:
     """(X, Y, Z) bool: cells whose centre is farther than d_safe plus half a cell's diagonal from
-    every point of ``points``, so the straight moves between neighbouring free centres keep d_safe.
-    The distance transform of the occupied cells bounds each centre's clearance within half a
-    diagonal; only the centres it leaves undecided are measured to the points (``tree``: a k-d
-    tree of them, when built already)."""
-    occ = np.zeros(shape, dtype=bool)
-    idx = np.floor((points - origin) / cell).astype(np.int64)
-    inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
-    occ[tuple(idx[inside].T)] = True
-    if not occ.any():
-        return np.ones(shape, dtype=bool)
-    half_diagonal = 0.5 * math.sqrt(3.0) * cell
-    need = d_safe + half_diagonal
-    dist = distance_transform_edt(~occ) * cell  # centre to the nearest occupied cell's centre
-    free = dist - half_diagonal > need
-    undecided = np.argwhere(~free & (dist + half_diagonal > need))
-    if len(undecided):
-        centres = origin + (undecided + 0.5) * cell
-        d, _ = (tree or cKDTree(points)).query(centres, distance_upper_bound=need + 1e-9)
-        free[tuple(undecided[d > need].T)] = True
-    return free
+    every point of ``points``, so the straight moves between neighbouring free centres keep d_safe."""
+    return FreeGrid.over(points, origin, shape, cell, d_safe).free
+
+
+@dataclass(frozen=True)
+class PointBuckets:
+    """The points near a grid, sorted by cell of the grid padded by ``pad`` cells
+    (:func:`tunnel_perception.kernels.bucket_points`): a test looks only in the cells around it."""
+
+    points: np.ndarray
+    start: np.ndarray
+    pad: int
+
+    @classmethod
+    def of(cls, points: np.ndarray, origin: np.ndarray, shape: np.ndarray, cell: float, reach: float) -> PointBuckets:
+        """The points within ``reach`` of the grid's box."""
+        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        sorted_points, start, pad = kernels.bucket_points(pts, origin, shape, float(cell), float(reach))
+        return cls(sorted_points, start, int(pad))
+
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, int]:
+        return self.points, self.start, self.pad
 
 
 @dataclass(frozen=True)
 class FreeGrid:
-    """The cells around the vehicle (the vehicle's cell centred on it) and which are free."""
+    """The cells of a box and which are free, classified as the searches meet them (``status``: 0
+    not yet, 1 free, 2 blocked)."""
 
     origin: np.ndarray
+    shape: np.ndarray  # (3,) int64
     cell: float
-    free: np.ndarray
-    tree: cKDTree | None  # the points near the grid (None: none)
     d_safe: float
     start: np.ndarray  # the vehicle's cell
+    buckets: PointBuckets
+    offsets: tuple[np.ndarray, np.ndarray]  # the cells a clearance test looks in, and their distances
+    status: np.ndarray
+
+    @classmethod
+    def over(cls, points: np.ndarray, origin: np.ndarray, shape: tuple[int, ...], cell: float, d_safe: float,
+             start: np.ndarray | None = None) -> FreeGrid:
+        """The grid of ``shape`` cells from ``origin``; ``start`` (a cell) is free whatever is near."""
+        origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        dims = np.asarray(shape, dtype=np.int64).reshape(3)
+        buckets = PointBuckets.of(points, origin, dims, cell, d_safe + 2.0 * cell)
+        status = np.zeros(tuple(int(x) for x in dims), dtype=np.int8)
+        first = np.full(3, -1, dtype=np.int64) if start is None else np.asarray(start, dtype=np.int64)
+        if start is not None:
+            status[tuple(first)] = 1  # the vehicle is where it is
+        return cls(origin, dims, float(cell), float(d_safe), first, buckets,
+                   kernels.free_offsets(float(cell), float(d_safe), buckets.pad), status)
 
     @classmethod
     def around(cls, points: np.ndarray, c: np.ndarray, target: np.ndarray, margin: float, d_safe: float,
@@ -81,16 +101,26 @@ class FreeGrid:
         t = np.asarray(target, dtype=np.float64)
         n_lo = np.ceil((c - np.minimum(c, t) + margin) / cell).astype(np.int64)
         n_hi = np.ceil((np.maximum(c, t) - c + margin) / cell).astype(np.int64)
-        shape = tuple(int(x) for x in n_lo + n_hi + 1)
-        origin = c - (n_lo + 0.5) * cell
-        reach = d_safe + 2.0 * cell
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        pts = pts[np.all((pts >= origin - reach) & (pts <= origin + np.array(shape) * cell + reach), axis=1)]
-        # unbalanced, uncompacted: a third faster to build and to query on these clouds (measured)
-        tree = cKDTree(pts, balanced_tree=False, compact_nodes=False) if len(pts) else None
-        free = free_cells(pts, origin, shape, cell, d_safe, tree)
-        free[tuple(n_lo)] = True
-        return cls(origin, cell, free, tree, d_safe, n_lo)
+        return cls.over(points, c - (n_lo + 0.5) * cell, n_lo + n_hi + 1, cell, d_safe, start=n_lo)
+
+    @property
+    def _kernel_args(self) -> tuple:
+        return (self.status, *self.buckets.arrays, self.origin, self.shape, self.cell, self.d_safe, *self.offsets)
+
+    @property
+    def free(self) -> np.ndarray:
+        """Every cell classified: (X, Y, Z) bool."""
+        kernels.classify_cells(*self._kernel_args)
+        return self.status == 1
+
+    def nearest_free(self, target: np.ndarray) -> np.ndarray | None:
+        """The free cell whose centre is nearest ``target`` (ties: the first in C order), None if none."""
+        cell = kernels.nearest_free_cell(*self._kernel_args, np.asarray(target, dtype=np.float64).reshape(3))
+        return None if cell[0] < 0 else cell
+
+    def shortest_path(self, goal: np.ndarray) -> np.ndarray:
+        """The cells from the vehicle's to ``goal`` through free cells ((M, 3); empty: none)."""
+        return kernels.free_shortest_path(*self._kernel_args, self.start, np.asarray(goal, dtype=np.int64))
 
     def centres(self, cells: np.ndarray) -> np.ndarray:
         return self.origin + (np.asarray(cells) + 0.5) * self.cell
@@ -99,13 +129,13 @@ class FreeGrid:
         """The straight line a-b keeps d_safe from every point (or, near a vehicle already closer, its
         clearance at a): samples d_safe / 3 apart, each clear by sqrt(d_safe^2 + (spacing/2)^2)
         so that the line is clear between them too (as step 8's path check)."""
-        if self.tree is None:
+        if len(self.buckets.points) == 0:
             return True
         spacing = self.d_safe / 3.0
         need = math.hypot(self.d_safe, 0.5 * spacing)
         n = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / spacing)) + 1)
-        samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        d, _ = self.tree.query(samples, distance_upper_bound=need + 1e-9)
+        samples = np.ascontiguousarray(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a))
+        d = kernels.bucket_nearest(*self.buckets.arrays, self.origin, self.shape, self.cell, samples, need + 1e-9)
         return bool(np.all(d > min(need, float(d[0]))))
 
 
@@ -113,11 +143,10 @@ def free_space_path(grid: FreeGrid, c: np.ndarray, target: np.ndarray) -> np.nda
     """The path (M, 3) from the vehicle ``c`` through the free cells of ``grid`` to the free cell
     nearest ``target`` (where the sections say the tunnel goes on). None: that cell cannot be
     reached, or it is the vehicle's own."""
-    cells = np.argwhere(grid.free)
-    goal = cells[int(np.argmin(np.linalg.norm(grid.centres(cells) - target, axis=1)))]
-    if np.array_equal(goal, grid.start):
+    goal = grid.nearest_free(target)
+    if goal is None or np.array_equal(goal, grid.start):
         return None
-    way = kernels.grid_shortest_path(grid.free, grid.start, goal.astype(np.int64))
+    way = grid.shortest_path(goal)
     if not len(way):
         return None
     path = grid.centres(way)

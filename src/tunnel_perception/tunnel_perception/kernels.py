@@ -6,7 +6,7 @@ step 6's neighbours and normals (:func:`knn_in_ball`, :func:`oriented_normals`,
 :func:`mean_normal_near`), step 4's angular centroid (:func:`sector_mean`), the empty angles around a section
 (:func:`largest_empty_run`) and the part of W_s near
 step 8's path (:func:`near_segments`), and the shortest path through free space round clutter
-(:func:`grid_shortest_path`).
+(:func:`free_shortest_path`).
 
 The voxel grid lives in a table owned by :class:`~tunnel_perception.voxel_cloud.VoxelGrid`:
 
@@ -320,16 +320,169 @@ def nearest_distances(points, queries):
     return out
 
 
+# -- the free-space grid (tunnel_perception.free_space) ---------------------------------------
+#
+# A cell is free when its centre keeps d_safe plus half a cell's diagonal (``need``) from every
+# point. The points are sorted by cell of the grid padded by ``pad`` cells (bucket_points), and a
+# cell is classified when the search first asks (``status``: 0 not yet, 1 free, 2 blocked) by one
+# scan of the cells that come within need of its centre, nearest first (cell_free).
+
+
 @numba.njit(cache=True, nogil=True)
-def grid_shortest_path(free, start, goal):
-    """A* over the 26-connected free cells of a 3-D grid (``free`` (X, Y, Z) bool) from ``start``
-    to ``goal`` ((3,) int each; the heuristic is the straight distance): the cells of the path,
-    start first ((M, 3) int64; empty when the goal cannot be reached). The free-space way round
-    clutter (:mod:`tunnel_perception.free_space`)."""
-    nx, ny, nz = free.shape
+def bucket_points(points, origin, shape, cell, reach):
+    """The points within ``reach`` of the grid box (``origin``, ``shape`` cells of ``cell``), sorted
+    by their cell of the grid padded by ``pad`` cells each side (every kept point falls in it):
+    (sorted points (K, 3), the start of each padded cell's run (P + 1,), pad)."""
+    pad = np.int64(np.ceil(reach / cell)) + 1
+    b0, b1, b2 = shape[0] + 2 * pad, shape[1] + 2 * pad, shape[2] + 2 * pad
+    lo0, lo1, lo2 = origin[0] - reach, origin[1] - reach, origin[2] - reach
+    hi0 = origin[0] + shape[0] * cell + reach
+    hi1 = origin[1] + shape[1] * cell + reach
+    hi2 = origin[2] + shape[2] * cell + reach
+    n = points.shape[0]
+    key = np.empty(n, dtype=np.int64)
+    start = np.zeros(b0 * b1 * b2 + 1, dtype=np.int64)
+    m = 0
+    for j in range(n):
+        x, y, z = points[j, 0], points[j, 1], points[j, 2]
+        if not (lo0 <= x <= hi0 and lo1 <= y <= hi1 and lo2 <= z <= hi2):  # NaN: not kept
+            key[j] = -1
+            continue
+        i0 = min(max(np.int64(np.floor((x - origin[0]) / cell)) + pad, 0), b0 - 1)
+        i1 = min(max(np.int64(np.floor((y - origin[1]) / cell)) + pad, 0), b1 - 1)
+        i2 = min(max(np.int64(np.floor((z - origin[2]) / cell)) + pad, 0), b2 - 1)
+        k = (i0 * b1 + i1) * b2 + i2
+        key[j] = k
+        start[k + 1] += 1
+        m += 1
+    for k in range(1, start.size):
+        start[k] += start[k - 1]
+    at = start[:-1].copy()
+    out = np.empty((m, 3))
+    for j in range(n):
+        k = key[j]
+        if k >= 0:
+            out[at[k], 0], out[at[k], 1], out[at[k], 2] = points[j, 0], points[j, 1], points[j, 2]
+            at[k] += 1
+    return out, start, pad
+
+
+@numba.njit(cache=True, nogil=True)
+def free_offsets(cell, d_safe, pad):
+    """The cell offsets (k, 3) whose cells come within need = d_safe + half a cell's diagonal of a
+    cell's centre, nearest first (by centre distance), and their centre distances (k,)."""
+    need = d_safe + 0.5 * np.sqrt(3.0) * cell
+    r = np.int64(np.floor(need / cell + 0.5)) + 1
+    if r > pad:
+        raise ValueError("the points' padding is narrower than the clearance test's reach")
+    cand = np.empty(((2 * r + 1) ** 3, 4))
+    k = 0
+    for a in range(-r, r + 1):
+        for b in range(-r, r + 1):
+            for c in range(-r, r + 1):
+                # the nearest point of that cell's box to the centre
+                x, y, z = max(abs(a) - 0.5, 0.0), max(abs(b) - 0.5, 0.0), max(abs(c) - 0.5, 0.0)
+                if (x * x + y * y + z * z) * cell * cell <= need * need:
+                    cand[k, 0], cand[k, 1], cand[k, 2] = a, b, c
+                    cand[k, 3] = np.sqrt(np.float64(a * a + b * b + c * c)) * cell
+                    k += 1
+    order = np.argsort(cand[:k, 3], kind="mergesort")
+    offsets = np.empty((k, 3), dtype=np.int64)
+    dists = np.empty(k)
+    for i in range(k):
+        offsets[i, 0], offsets[i, 1], offsets[i, 2] = cand[order[i], 0], cand[order[i], 1], cand[order[i], 2]
+        dists[i] = cand[order[i], 3]
+    return offsets, dists
+
+
+@numba.njit(cache=True, nogil=True)
+def cell_free(bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, i0, i1, i2):
+    """Whether grid cell (i0, i1, i2) is free: no point within need = d_safe + half a cell's
+    diagonal of its centre (a cell whose centre is within need less half a diagonal holds only
+    such points; the others' points are measured)."""
+    b1, b2 = shape[1] + 2 * pad, shape[2] + 2 * pad
+    half_diagonal = 0.5 * np.sqrt(3.0) * cell
+    need = d_safe + half_diagonal
+    r2 = need * need
+    q0 = origin[0] + (i0 + 0.5) * cell
+    q1 = origin[1] + (i1 + 0.5) * cell
+    q2 = origin[2] + (i2 + 0.5) * cell
+    for o in range(offsets.shape[0]):
+        k = ((i0 + offsets[o, 0] + pad) * b1 + i1 + offsets[o, 1] + pad) * b2 + i2 + offsets[o, 2] + pad
+        if start[k + 1] == start[k]:
+            continue
+        if dists[o] + half_diagonal <= need:
+            return False
+        for j in range(start[k], start[k + 1]):
+            e0, e1, e2 = bpts[j, 0] - q0, bpts[j, 1] - q1, bpts[j, 2] - q2
+            if e0 * e0 + e1 * e1 + e2 * e2 <= r2:
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _is_free(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, i0, i1, i2):
+    st = status[i0, i1, i2]
+    if st == 0:
+        st = 1 if cell_free(bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, i0, i1, i2) else 2
+        status[i0, i1, i2] = st
+    return st == 1
+
+
+@numba.njit(cache=True, nogil=True)
+def classify_cells(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists):
+    """Every cell's status (free_space.FreeGrid.free): 1 free, 2 blocked."""
+    for i0 in range(shape[0]):
+        for i1 in range(shape[1]):
+            for i2 in range(shape[2]):
+                _is_free(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, i0, i1, i2)
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_free_cell(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, target):
+    """The free cell whose centre is nearest ``target`` (ties: the first in C order), or (-1, -1,
+    -1) when none is: searched in cubic shells around the target's cell, until a shell's cells
+    cannot be nearer than the best found."""
+    s0, s1, s2 = shape[0], shape[1], shape[2]
+    t0 = min(max(np.int64(np.floor((target[0] - origin[0]) / cell)), 0), s0 - 1)
+    t1 = min(max(np.int64(np.floor((target[1] - origin[1]) / cell)), 0), s1 - 1)
+    t2 = min(max(np.int64(np.floor((target[2] - origin[2]) / cell)), 0), s2 - 1)
+    best = np.inf
+    best_key = -1
+    out = np.full(3, -1, dtype=np.int64)
+    top = max(s0, s1, s2)
+    for ring in range(top + 1):
+        # cells in this shell lie at least (ring - 1) cells from the target's cell's nearest face
+        if best < np.inf and (ring - 1) * cell > best:
+            break
+        for a in range(max(t0 - ring, 0), min(t0 + ring, s0 - 1) + 1):
+            for b in range(max(t1 - ring, 0), min(t1 + ring, s1 - 1) + 1):
+                for c in range(max(t2 - ring, 0), min(t2 + ring, s2 - 1) + 1):
+                    if max(abs(a - t0), abs(b - t1), abs(c - t2)) != ring:
+                        continue
+                    e0 = origin[0] + (a + 0.5) * cell - target[0]
+                    e1 = origin[1] + (b + 0.5) * cell - target[1]
+                    e2 = origin[2] + (c + 0.5) * cell - target[2]
+                    d = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                    key = (a * s1 + b) * s2 + c
+                    if d > best or (d == best and key > best_key):
+                        continue
+                    if _is_free(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, a, b, c):
+                        best, best_key = d, key
+                        out[0], out[1], out[2] = a, b, c
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def free_shortest_path(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, first,
+                       goal):
+    """A* over the 26-connected free cells (classified as met) from ``first`` to ``goal`` ((3,)
+    int each; the heuristic is the straight distance): the cells of the path, start first ((M, 3)
+    int64; empty when the goal cannot be reached). The free-space way round clutter."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
     dist = np.full(nx * ny * nz, np.inf)
     parent = np.full(nx * ny * nz, -1, dtype=np.int64)
-    s = (start[0] * ny + start[1]) * nz + start[2]
+    s = (first[0] * ny + first[1]) * nz + first[2]
     g = (goal[0] * ny + goal[1]) * nz + goal[2]
     dist[s] = 0.0
     heap = [(0.0, s)]
@@ -352,7 +505,7 @@ def grid_shortest_path(free, start, goal):
                     continue
                 for dq in range(-1, 2):
                     e = q + dq
-                    if e < 0 or e >= nz or not free[a, b, e]:
+                    if e < 0 or e >= nz:
                         continue
                     m = abs(di) + abs(dj) + abs(dq)
                     if m == 0:
@@ -360,7 +513,8 @@ def grid_shortest_path(free, start, goal):
                     step = 1.0 if m == 1 else (1.4142135623730951 if m == 2 else 1.7320508075688772)
                     kk = (a * ny + b) * nz + e
                     nd = d + step
-                    if nd < dist[kk]:
+                    if nd < dist[kk] and _is_free(status, bpts, start, pad, origin, shape, cell, d_safe, offsets,
+                                                  dists, a, b, e):
                         dist[kk] = nd
                         parent[kk] = k
                         h = math.sqrt(float((a - goal[0]) ** 2 + (b - goal[1]) ** 2 + (e - goal[2]) ** 2))
@@ -379,6 +533,38 @@ def grid_shortest_path(free, start, goal):
         out[r, 0] = i
         out[r, 1], out[r, 2] = divmod(rem, nz)
         k = parent[k]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def bucket_nearest(bpts, start, pad, origin, shape, cell, queries, bound):
+    """The distance from each query to its nearest bucketed point (:func:`bucket_points`), or inf
+    when none is within ``bound``."""
+    b0, b1, b2 = shape[0] + 2 * pad, shape[1] + 2 * pad, shape[2] + 2 * pad
+    out = np.full(queries.shape[0], np.inf)
+    r2 = bound * bound
+    for i in range(queries.shape[0]):
+        q0, q1, q2 = queries[i, 0], queries[i, 1], queries[i, 2]
+        lo0 = max(np.int64(np.floor((q0 - bound - origin[0]) / cell)) + pad, 0)
+        hi0 = min(np.int64(np.floor((q0 + bound - origin[0]) / cell)) + pad, b0 - 1)
+        lo1 = max(np.int64(np.floor((q1 - bound - origin[1]) / cell)) + pad, 0)
+        hi1 = min(np.int64(np.floor((q1 + bound - origin[1]) / cell)) + pad, b1 - 1)
+        lo2 = max(np.int64(np.floor((q2 - bound - origin[2]) / cell)) + pad, 0)
+        hi2 = min(np.int64(np.floor((q2 + bound - origin[2]) / cell)) + pad, b2 - 1)
+        best = r2
+        found = False
+        for c0 in range(lo0, hi0 + 1):
+            for c1 in range(lo1, hi1 + 1):
+                for c2 in range(lo2, hi2 + 1):
+                    k = (c0 * b1 + c1) * b2 + c2
+                    for j in range(start[k], start[k + 1]):
+                        e0, e1, e2 = bpts[j, 0] - q0, bpts[j, 1] - q1, bpts[j, 2] - q2
+                        d = e0 * e0 + e1 * e1 + e2 * e2
+                        if d <= best:
+                            best = d
+                            found = True
+        if found:
+            out[i] = np.sqrt(best)
     return out
 
 
@@ -644,7 +830,8 @@ _WARM: float | None = None
 #: Every kernel (for the test that none compiles after :func:`warm_up`).
 COMPILED = (accumulate_image_blocks, add_sums, rehash, knn_in_ball, blocks_near_balls, gather_columns, voxel_centroids,
             nearest_distances, oriented_normals, mean_normal_near, block_boxes, blocks_near_slabs, near_segments,
-            sector_mean, largest_empty_run)
+            sector_mean, largest_empty_run, bucket_points, free_offsets, cell_free, classify_cells, nearest_free_cell,
+            free_shortest_path, bucket_nearest)
 
 
 def compile_counts() -> tuple[int, int]:
@@ -705,7 +892,15 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
         near_segments(pts, np.ascontiguousarray(cloud[:2]), np.ascontiguousarray(cloud[1:3]), 1.0)
         sector_mean(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 36, 9)
         largest_empty_run(pts, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), 72)
-    grid_shortest_path(np.ones((2, 2, 2), dtype=np.bool_), np.zeros(3, dtype=np.int64), np.ones(3, dtype=np.int64))
+    shape = np.array([2, 2, 2], dtype=np.int64)
+    buckets = bucket_points(cloud, np.zeros(3), shape, 0.5, 1.5)
+    offsets = free_offsets(0.5, 0.45, buckets[2])
+    status = np.zeros((2, 2, 2), dtype=np.int8)
+    nearest_free_cell(status, *buckets, np.zeros(3), shape, 0.5, 0.45, *offsets, np.ones(3))
+    free_shortest_path(status, *buckets, np.zeros(3), shape, 0.5, 0.45, *offsets,
+                       np.zeros(3, dtype=np.int64), np.ones(3, dtype=np.int64))
+    classify_cells(status, *buckets, np.zeros(3), shape, 0.5, 0.45, *offsets)
+    bucket_nearest(*buckets, np.zeros(3), shape, 0.5, np.ascontiguousarray(cloud[:2]), 1.0)
     from tunnel_perception.sections import extract_sections  # steps 3-4 (compiled there, on first use)
 
     extract_sections(cloud, np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([1.0, 2.0]), 0.5, 5.0)
