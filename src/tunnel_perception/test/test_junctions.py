@@ -12,7 +12,6 @@ from tunnel_perception.junctions import (
     GATE_MEMORY,
     PROBE_REACH,
     RADIUS_BUCKET,
-    SAMPLE_WEIGHT,
     RoutePolicy,
     angular_coverage,
     is_junction,
@@ -151,30 +150,6 @@ def test_the_reference_line_does_not_follow_a_g1_pulled_sideways_at_once():
         p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
         p.accept(pulled, pulled + np.array([0.5, 0.0, 0.0]))
     assert p.reference[0][1] == pytest.approx(-0.6)  # followed after junction_memory (3 m) of travel
-
-
-def test_one_sample_after_a_pulled_stretch_turns_the_reference_only_a_little():
-    """After metres of pulled G1s (a mouth in view), the first one accepted is still a single noisy
-    sample: in a 5 m drift G1 and G2 lie 0.5 m apart and their direction swings by +-70 deg. It
-    moves the reference direction by at most SAMPLE_WEIGHT of the way (a campaign's X junction:
-    one such sample turned the line 54 deg, and the corridor led into a wall)."""
-    p = policy()
-    for x in np.arange(0.0, 2.0, 0.1):
-        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
-        p.accept(np.array([1.25, 0.0, 0.0]), np.array([1.75, 0.0, 0.0]))
-    pulled = np.array([1.25, -0.6, 0.0])
-    for x in np.arange(2.0, 3.0, 0.1):  # pulled for a metre: not followed
-        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
-        p.accept(pulled, pulled + np.array([0.5, 0.0, 0.0]))
-    wild = np.array([0.14, 0.5, 0.0])  # on the line, G2 74 deg off it
-    p.begin(EYE, np.array([3.0, 0.0, 0.0]), 3.0, 1.0)
-    p.accept(np.array([1.25, 0.0, 0.0]), np.array([1.25, 0.0, 0.0]) + wild)
-    turned = math.degrees(math.acos(float(p.reference[1] @ [1.0, 0.0, 0.0])))
-    assert 0.5 < turned <= math.degrees(math.atan(SAMPLE_WEIGHT * math.sin(1.29) / (1 - SAMPLE_WEIGHT))) + 0.5
-    for x in np.arange(3.1, 6.0, 0.1):  # the axis again: back toward it over junction_memory (3 m)
-        p.begin(EYE, np.array([x, 0.0, 0.0]), x, 1.0)
-        p.accept(np.array([1.25, 0.0, 0.0]), np.array([1.75, 0.0, 0.0]))
-    assert math.degrees(math.acos(float(p.reference[1] @ [1.0, 0.0, 0.0]))) < turned / 2
 
 
 def test_told_left_it_turns_into_the_branch_once_abreast_of_it():

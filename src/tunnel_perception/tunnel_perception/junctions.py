@@ -7,9 +7,8 @@ and the real stack (:class:`RoutePolicy`, run by :class:`tunnel_perception.core.
 share the primitives here:
 
 - the *reference line* runs through the last G1 along the axis direction averaged over the last
-  ``junction_memory`` metres (each sample weighing at most :data:`SAMPLE_WEIGHT`); a G1 pulled
-  more than :data:`PULL` radii off it at once (a mouth coming into view) does not move it, unless
-  it stays off for ``junction_memory`` metres;
+  ``junction_memory`` metres; a G1 pulled more than :data:`PULL` radii off it at once (a mouth
+  coming into view) does not move it, unless it stays off for ``junction_memory`` metres;
 - a cycle in which more than ``junction_fraction`` of a section's points lie farther than the
   gate from the reference line is a junction (:func:`is_junction`; the real stack measures from
   each section's own tunnel line, recentred on its points near the reference line, and on the
@@ -61,10 +60,6 @@ GATE_MEMORY = 4.0
 RADIUS_BUCKET = 0.1
 #: A G1 farther than this many radii off the reference line's point in its plane is pulled.
 PULL = 0.25
-#: One G1/G2 sample moves the reference direction at most this share of the way to its own, however
-#: far the vehicle flew since the last one: the first sample after a stretch of pulled ones is still
-#: one noisy sample (in a 5 m drift G1 and G2 lie 0.5 m apart and their direction swings +-70 deg).
-SAMPLE_WEIGHT = 0.1
 #: The probe sections reach this many junction gates to the side of the vehicle.
 PROBE_REACH = 1.5
 UP = np.array([0.0, 0.0, 1.0])
@@ -389,7 +384,7 @@ class RoutePolicy:
         pulled = not closed and float(np.linalg.norm(off)) > PULL * self._radius
         if pulled and self._s - self._ref_s < self.p["junction_memory"]:
             return  # pulled sideways at once (a mouth coming into view); a sharp bend's next leg stays off
-        a = min(SAMPLE_WEIGHT, max(self._s - self._ref_s, 0.0) / self.p["junction_memory"])
+        a = min(1.0, max(self._s - self._ref_s, 0.0) / self.p["junction_memory"])
         self._ref_s = self._s
         if angle_between(dm, direction) < math.pi / 2:
             self.reference = (g1m, unit((1 - a) * direction + a * dm))
