@@ -419,7 +419,7 @@ class RoutePolicy:
         return _to_body(R, t, point), R.T @ direction
 
     def _track(self, wide: bool, sec: Sections, point: np.ndarray, direction: np.ndarray,
-               wide_points: np.ndarray) -> None:
+               wide_mask: np.ndarray) -> None:
         p, rho, s = self.p, self._radius, self._s
         j = self.junction
         if wide and j is None:
@@ -432,7 +432,7 @@ class RoutePolicy:
         j.near = set()
         if wide:
             j.narrow_since = None
-            self._openings(sec, point, direction, wide_points)
+            self._openings(sec, point, direction, wide_mask)
         elif j.narrow_since is None:
             j.narrow_since = s
         if j.narrow_since is not None and s - j.narrow_since >= p["junction_exit"] * rho:
