@@ -85,6 +85,27 @@ def test_no_path_when_the_way_is_closed_or_the_target_is_where_the_vehicle_is():
     assert free_space.free_space_path(open_air, np.zeros(3), np.zeros(3)) is None
 
 
+def _shell(centre: np.ndarray, radius: float, spacing: float = 0.04) -> np.ndarray:
+    n = int(4 * math.pi * radius * radius / spacing ** 2)
+    k = np.arange(n) + 0.5
+    polar, azimuth = np.arccos(1 - 2 * k / n), math.pi * (1 + 5 ** 0.5) * k
+    return centre + radius * np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                                       np.cos(polar)], axis=1)
+
+
+@pytest.mark.parametrize(("radius", "flooded"), [(0.8, False), (1.5, True)])
+def test_a_target_inside_a_closed_shell_has_no_way(radius, flooded):
+    """The free cell nearest the target lies in a void the vehicle cannot reach. A small void (fewer
+    free cells than kernels.POCKET_CELLS) is found closed from the goal at once; a larger one by A*
+    meeting every free cell it can reach."""
+    target = np.array([3.0, 0.0, 0.0])
+    grid = free_space.FreeGrid.around(_shell(target, radius), np.zeros(3), target, 2.0, D_SAFE, 0.12)
+    assert grid.nearest_free(target) is not None
+    assert free_space.free_space_path(grid, np.zeros(3), target) is None
+    classified = int(np.count_nonzero(grid.status))
+    assert (classified > grid.status.size // 2) == flooded, (classified, grid.status.size)
+
+
 def test_point_along_the_path():
     path = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 2.0, 0.0]])
     assert np.allclose(free_space.point_along(path, 0.5), [0.5, 0.0, 0.0])

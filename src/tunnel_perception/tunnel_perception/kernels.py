@@ -473,28 +473,71 @@ def nearest_free_cell(status, bpts, start, pad, origin, shape, cell, d_safe, off
     return out
 
 
+#: The free cells met from the goal before A* starts: a goal in a pocket of at most this many
+#: cells that does not hold the vehicle's cell cannot be reached (A* would flood the whole grid to
+#: find that out: 40 000 cells, 38 ms, on the mine flight's grids).
+POCKET_CELLS = 512
+
+
+@numba.njit(cache=True, nogil=True)
+def _in_pocket(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, s, g, budget):
+    """Whether the free cells 26-connected to cell index ``g`` are at most ``budget`` and exclude
+    ``s``: a depth-first walk that stops as soon as it meets ``s`` or exceeds the budget."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    seen = np.zeros(nx * ny * nz, dtype=np.bool_)
+    stack = np.empty(budget + 1, dtype=np.int64)
+    stack[0] = g
+    seen[g] = True
+    top, count = 1, 1
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        i, rem = divmod(k, ny * nz)
+        j, q = divmod(rem, nz)
+        for a in range(max(i - 1, 0), min(i + 2, nx)):
+            for b in range(max(j - 1, 0), min(j + 2, ny)):
+                for e in range(max(q - 1, 0), min(q + 2, nz)):
+                    kk = (a * ny + b) * nz + e
+                    if seen[kk] or not _is_free(status, bpts, start, pad, origin, shape, cell, d_safe, offsets,
+                                                dists, a, b, e):
+                        continue
+                    if kk == s or count == budget:
+                        return False
+                    seen[kk] = True
+                    count += 1
+                    stack[top] = kk
+                    top += 1
+    return True
+
+
 @numba.njit(cache=True, nogil=True)
 def free_shortest_path(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, first,
                        goal):
     """A* over the 26-connected free cells (classified as met) from ``first`` to ``goal`` ((3,)
     int each; the heuristic is the straight distance): the cells of the path, start first ((M, 3)
-    int64; empty when the goal cannot be reached). The free-space way round clutter."""
+    int64; empty when the goal cannot be reached, found at once for a goal in a small pocket:
+    :data:`POCKET_CELLS`). The free-space way round clutter."""
     nx, ny, nz = shape[0], shape[1], shape[2]
-    dist = np.full(nx * ny * nz, np.inf)
-    parent = np.full(nx * ny * nz, -1, dtype=np.int64)
     s = (first[0] * ny + first[1]) * nz + first[2]
     g = (goal[0] * ny + goal[1]) * nz + goal[2]
+    if s != g and _in_pocket(status, bpts, start, pad, origin, shape, cell, d_safe, offsets, dists, s, g,
+                             POCKET_CELLS):
+        return np.empty((0, 3), dtype=np.int64)
+    dist = np.full(nx * ny * nz, np.inf)
+    parent = np.full(nx * ny * nz, -1, dtype=np.int64)
     dist[s] = 0.0
     heap = [(0.0, s)]
     found = False
     while len(heap):
-        _, k = heapq.heappop(heap)
+        f, k = heapq.heappop(heap)
         if k == g:
             found = True
             break
         d = dist[k]
         i, rem = divmod(k, ny * nz)
         j, q = divmod(rem, nz)
+        if f > d + math.sqrt(float((i - goal[0]) ** 2 + (j - goal[1]) ** 2 + (q - goal[2]) ** 2)):
+            continue  # pushed before a shorter way to k was found: that entry expands k
         for di in range(-1, 2):
             a = i + di
             if a < 0 or a >= nx:
