@@ -191,6 +191,27 @@ def test_an_open_space_ends_the_mission():
     assert ended_at < 3.0 + (8.0 + 1.0) * 1.0  # within the junction's length limit
 
 
+def test_no_line_point_is_placed_beyond_the_range_seen():
+    """In a junction, a section without a surrounding corridor takes the reference line's point in
+    its plane; a line nearly parallel to the planes meets them tens of metres off, where W_s has no
+    point to show it unsafe. Beyond the range the sections were read to, no point is placed."""
+    p = policy()
+    world = t_junction(centre_x=4.0)
+    x = next(x for x in np.arange(0.0, 7.0, 0.1) if fly(p, world, [x])[-1][1] == "junction")
+    c = np.array([x, 0.0, 0.0])
+    a = math.radians(88.0)  # the line swung almost across the sections' heading
+    p.reference = (c.copy(), np.array([math.cos(a), math.sin(a), 0.0]))
+    rng = np.random.default_rng(7)
+    floor = np.stack([rng.uniform(x, x + 8.0, 20000), rng.uniform(-4.0, 4.0, 20000), np.full(20000, -1.0)], axis=1)
+    sec, g = sections(floor, c)  # a floor alone: no corridor surrounds the line, every section is open
+    unbounded = p.select(sec, g, 5)
+    assert np.all(np.linalg.norm(unbounded, axis=1) > 20.0)  # far off, where nothing was seen
+    bounded = p.select(sec, g, 5, reach=8.0)
+    assert np.all(np.isnan(bounded))
+    near = p.select(sec, g, 5, reach=100.0)  # within reach the line's points stay
+    np.testing.assert_allclose(near, unbounded)
+
+
 def test_routes_are_validated_and_replaced():
     p = policy()
     p.set_route(["Left", "straight"])

@@ -328,15 +328,14 @@ class PerceptionCore:
             self.counts.one_frame += 1
             self._warn("map", "no vehicle pose at the cloud's stamp: this cycle runs on the newest clouds alone "
                        "(the local map is not updated)")
-        heading, select = None, None
+        heading, select, junctions = None, None, False
         if mapped and counting and self.sizer.settled:  # junctions need whole cross-sections: the map's
             R, t = quat_to_matrix(pose.orientation), pose.position
             if self._last_position is not None:
                 self.travelled += float(np.linalg.norm(t - self._last_position))
             self._last_position = t.copy()
             heading = self.route.begin(R, t, self.travelled, self.sizer.radius)
-            min_points = self.p["min_section_points"]
-            select = lambda sec, g: self.route.select(sec, g, min_points)  # noqa: E731
+            junctions = True
         velocity = self.velocity_base(now)
         if mapped:
             R, t = quat_to_matrix(pose.orientation), pose.position
@@ -345,7 +344,9 @@ class PerceptionCore:
             W = self.map.cloud(R, t, self.sizer.query_range, heading=F, band=(-reach, self.sizer.query_range))
             geometry = self.sizer.geometry(W, F, self.p["epsilon"], self.p["min_section_points"],
                                            limit=self.p["map_radius"] - reach)
-            if select is not None:  # junctions are looked for at the configured near distances, out past the gate
+            if junctions:  # junctions are looked for at the configured near distances, out past the gate
+                min_points, seen = self.p["min_section_points"], self.sizer.query_range
+                select = lambda sec, g: self.route.select(sec, g, min_points, seen)  # noqa: E731
                 probe_range = max(geometry.max_range, self.route.probe_range(float(self.sizer.base[-1]),
                                                                              self.p["epsilon"]))
                 self.route.observe(extract_sections(W, np.zeros(3), F, self.sizer.base, self.p["epsilon"],
@@ -354,8 +355,8 @@ class PerceptionCore:
         else:
             result = self.estimator.estimate_views([v for v, _, _ in views], velocity, heading=heading,
                                                    geometry=self.sizer.fixed(), select=select)
-        route_state = self.route.state if select is not None else None
-        if select is not None:
+        route_state = self.route.state if junctions else None
+        if junctions:
             if result.corridor_closed:
                 self.route.corridor_closed()
             self.route.accept(result.g1, result.g2)

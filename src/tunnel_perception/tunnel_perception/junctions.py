@@ -18,7 +18,8 @@ share the primitives here:
 - straight on (M3): the sections are restricted to the corridor within the gate of the reference
   line (:func:`gated_centroids`); a section whose corridor points do not surround the line (less
   than ``open_coverage`` of the directions around it: an X junction's missing side walls, a
-  chamber) is replaced by the line's own point in that plane (:func:`line_plane_intersection`);
+  chamber) is replaced by the line's own point in that plane (:func:`line_plane_intersection`),
+  unless that lies beyond the range W_s was read to (a line nearly parallel to the plane);
 - a straight corridor whose path meets a wall (step 8 finds none clear: a mitred bend's far wall
   looked like a branch) makes the junction a *bend* (:meth:`RoutePolicy.corridor_closed`): the
   sections' own centroids are followed;
@@ -349,15 +350,16 @@ class RoutePolicy:
         self._wide_ahead = bool(np.any(over))
         self._track(bool(over[0]), probe, point, direction, wide)
 
-    def select(self, sec: Sections, g: np.ndarray, min_points: int) -> np.ndarray:
+    def select(self, sec: Sections, g: np.ndarray, min_points: int, reach: float = math.inf) -> np.ndarray:
         """The centroids to estimate from (N, 3; NaN: none) given this cycle's sections and their
-        centroids g, both in base_link: in a junction (straight on) the corridor's (mode M3)."""
+        centroids g, both in base_link: in a junction (straight on) the corridor's (mode M3).
+        ``reach``: the range W_s was read to; no point is placed beyond it (nothing seen there)."""
         if not self.p["junctions"] or self.reference is None or self.ended:
             return g
         if self.junction is None or self.turn is not None or self.junction.closed:
             return g
         point, direction, gate = self._lines()
-        return self._corridor(sec, point, direction, gate, min_points)
+        return self._corridor(sec, point, direction, gate, min_points, reach)
 
     def accept(self, g1: np.ndarray | None, g2: np.ndarray | None) -> None:
         """This cycle's G1, G2 (base_link; None when invalid): the reference line follows them in the
@@ -485,9 +487,11 @@ class RoutePolicy:
         self.junction = None  # the branch is followed from here (a new junction may follow)
 
     def _corridor(self, sec: Sections, point: np.ndarray, direction: np.ndarray, gate: float,
-                  min_points: int) -> np.ndarray:
+                  min_points: int, reach: float) -> np.ndarray:
         """M3 straight on: per section the centroid of its corridor points when they surround the line,
-        else the line's point in the section's plane."""
+        else the line's point in the section's plane -- none when that lies beyond ``reach`` of the
+        vehicle (a line nearly parallel to the plane meets it far off, where W_s holds no point that
+        could show it unsafe: step 5 would pass it, and a goal kilometres away was flown at)."""
         j = self.junction
         keep = off_line_sq(sec.points, point, direction) <= gate * gate
         out = np.full((sec.counts.size, 3), np.nan)
@@ -497,6 +501,8 @@ class RoutePolicy:
             sel = keep & (sec.labels == i)
             pts = sec.points[sel]
             on_line = line_plane_intersection(point, direction, sec.origins[i], F)
+            if float(np.linalg.norm(on_line)) > reach:
+                on_line = np.full(3, np.nan)
             if len(pts) >= min_points and angular_coverage(pts, point, direction) >= self.p["open_coverage"]:
                 centre = _angular_centre(pts, F)
                 # a corridor centre pulled off the line (a branch's floor in the corridor) is not used
