@@ -139,11 +139,24 @@ def test_an_autopilot_that_never_answers_stops_the_run_with_exit_5(tmp_path):
     assert bag_topics(run / "bag").get("/vehicle/state", 0) > 0  # the bag is readable
 
 
+def test_an_autopilot_without_a_position_estimate_is_never_armed_and_the_run_says_why(tmp_path, external_fcu):
+    # the EKF wants vision poses (EKF2_EV_CTRL) and none are sent: its estimator reports no position
+    fcu = external_fcu(params=("vision_required=true",))
+    run = tmp_path / "no-estimate"
+    demo = Demo(run, "tunnelnav.estimator_timeout=6", fcu_url=fcu.url)
+    code = demo.finish(timeout=120)
+    out = demo.output()
+    assert code == 5, out
+    assert "estimator has had no position for 6 s" in out, out
+    assert "ARMING" not in demo.phases(), out  # control_node asks the FCU to arm only in ARMING
+    assert bag_topics(run / "bag").get("/control/mission_state", 0) > 0
+
+
 def test_an_autopilot_that_refuses_to_arm_stops_the_run_with_its_reason(tmp_path, external_fcu):
-    # the EKF wants vision poses (EKF2_EV_CTRL) and none are sent: PX4 denies arming
+    # the same autopilot with control_node's estimator check off: PX4 denies the arm request itself
     fcu = external_fcu(params=("vision_required=true",))
     run = tmp_path / "refused"
-    demo = Demo(run, "control_node.arming_timeout=4", fcu_url=fcu.url)
+    demo = Demo(run, "control_node.arming_timeout=4", "control_node.estimator_check=false", fcu_url=fcu.url)
     code = demo.finish(timeout=120)
     out = demo.output()
     assert code == 5, out

@@ -14,7 +14,8 @@ is slow to stop; then after 10, 20, ... s more while that wait lasts).
 No launch files, no tf2: static camera transforms are node parameters. Exit status: 0 mission
 flown and landed; 1 flown but with a failsafe landing; 2 bad configuration (a node refused its
 parameters); 3 a node died (the run ended after its policy: stop, or a failsafe / land landing);
-4 mission timeout; 5 the flight controller never answered (``fcu_timeout``), refused to arm, or its
+4 mission timeout; 5 the flight controller never answered (``fcu_timeout``), reported its
+estimator without a position for ``estimator_timeout`` before arming, refused to arm, or its
 link was lost in flight for ``link_lost_grace`` (its own failsafe is then in charge); 130
 interrupted (after landing).
 """
@@ -59,6 +60,8 @@ class MissionLog:
     link: str = "unknown"
     link_seen_up: bool = False
     link_lost_at: float | None = None  # monotonic time the link went from up to lost
+    estimator: str = "unknown"  # /vehicle/state's estimator_ok: true, false, unknown
+    estimator_bad_since: float | None = None  # monotonic time estimator_ok became false
     min_clearance: float = float("inf")
     statuses: dict[str, dict[str, str]] = field(default_factory=dict)
     failsafe_said: tuple[str, str] = ("", "")  # the last failsafe (state, reason) printed
@@ -117,6 +120,12 @@ class Monitor:
         elif self.log.link_seen_up and self.log.link_lost_at is None:
             self.log.link_lost_at = time.monotonic()
         self.log.link = link
+        estimator = values.get("estimator_ok", "unknown")
+        if estimator != "false":
+            self.log.estimator_bad_since = None
+        elif self.log.estimator_bad_since is None:
+            self.log.estimator_bad_since = time.monotonic()
+        self.log.estimator = estimator
 
     def _on_clearance(self, msg: Any) -> None:
         self.log.min_clearance = min(self.log.min_clearance, msg.data)
@@ -194,7 +203,11 @@ class Orchestrator:
         starting = self._starting()
         if starting:
             return f"{', '.join(starting)} to finish starting (no status yet)"
-        return f"the preflight checks of control_node (camera clouds, pose, FCU link: {self.log.link})"
+        waiting = self.log.statuses.get("control_node", {}).get("preflight_waiting", "none")
+        if waiting != "none":
+            return f"the preflight checks of control_node: {waiting}"
+        return (f"the preflight checks of control_node (camera clouds, pose, FCU link: {self.log.link}, "
+                f"estimator: {self.log.estimator})")
 
     # --- set-up ---------------------------------------------------------------------------
     def prepare(self) -> Path:
@@ -329,6 +342,12 @@ class Orchestrator:
         if not log.link_seen_up and now - up_at > s["fcu_timeout"]:
             self.stop_reason = (f"no answer from the flight controller at {url} in {s['fcu_timeout']:g} s "
                                 "(is it running? check fcu_url: port, baud rate, udpin/udpout)")
+            return EXIT_FCU
+        bad = log.estimator_bad_since
+        if log.state == "PREFLIGHT" and bad is not None and now - bad > s["estimator_timeout"]:
+            self.stop_reason = (f"the flight controller's estimator has had no position for "
+                                f"{s['estimator_timeout']:g} s (estimator_ok false): control_node does not arm "
+                                "without one (is its vision or GPS input running?)")
             return EXIT_FCU
         if log.state == "LANDED" and not log.airborne and "ARMING" in (p for _, p in log.phases):
             control = log.statuses.get("control_node", {})

@@ -57,6 +57,8 @@ ORCHESTRATOR_PARAMS = ParamSet("tunnelnav profile", (
           greater_than=0.0),
     Param("fcu_timeout", 20.0, "the flight controller must answer (link up) within this once the nodes are up",
           "s", greater_than=0.0),
+    Param("estimator_timeout", 60.0, "before arming, the FCU's estimator reported without a position this long: "
+          "stop (control_node does not arm without one; an EKF on GPS may need 40 s)", "s", greater_than=0.0),
     Param("link_lost_grace", 10.0, "link to the FCU lost in flight this long: stop (the autopilot's own "
           "offboard-loss failsafe flies the vehicle)", "s", greater_than=0.0),
     Param("max_restarts", 2, "restarts of one node (policy restart) before it counts as dead", at_least=0),

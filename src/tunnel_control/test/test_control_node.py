@@ -80,6 +80,7 @@ class FakeVehicle(Node):
         self.clouds_on = True
         self.pose_on = False  # switched on once control_node is matched both ways (start_pose)
         self.heartbeat = "perception"  # or "clouds": what stands for the clouds being alive
+        self.estimator = "unknown"  # estimator_ok on /vehicle/state: true, false or unknown
         self.lock = threading.Lock()
         self.setpoints: list[tuple[float, float]] = []  # (stamp: control_node's clock, thrust), as received
         self.states: list[str] = []
@@ -126,7 +127,8 @@ class FakeVehicle(Node):
         msg = DiagnosticStatus(name="fake_bridge", level=DiagnosticStatus.OK)
         msg.values = [KeyValue(key="armed", value=str(self.armed).lower()),
                       KeyValue(key="offboard", value=str(self.offboard).lower()),
-                      KeyValue(key="link", value="up"), KeyValue(key="landed", value=str(self.model.landed).lower())]
+                      KeyValue(key="link", value="up"), KeyValue(key="landed", value=str(self.model.landed).lower()),
+                      KeyValue(key="estimator_ok", value=self.estimator)]
         self.state_pub.publish(msg)
 
     def _on_sp(self, msg: PoseStamped) -> None:
@@ -349,6 +351,22 @@ def test_mission_setpoint_stream_and_failsafes(graph):
 
 
 # (failsafe timeouts relaxed: on a loaded 2-core machine this process's 100 Hz fake FCU can stall)
+@pytest.mark.parametrize("graph", [(0.5, SHARED)], indirect=True)
+def test_no_arming_while_the_bridge_reports_the_estimator_without_a_position(graph):
+    """PX4 arms for offboard attitude without a position estimate: control_node waits in PREFLIGHT,
+    says why in its status, and arms once /vehicle/state reports the estimator good."""
+    node, _proc, _log = graph
+    node.estimator = "false"
+    node.start_pose()
+    assert wait_until(lambda: "estimator" in node.status.get("preflight_waiting", ""), 30.0, 0.1), node.status
+    time.sleep(2.0)  # preflight_settle 0.5 s and offboard_lead 1 s have passed: it would have armed by now
+    assert node.state() == "PREFLIGHT" and not node.requests, (node.states, node.requests)
+    node.estimator = "true"
+    node.wait_state("ARMING", 30.0)
+    assert wait_until(lambda: {"offboard", "arm"} <= {n for n, _ in node.requests}, 30.0), node.requests
+    assert wait_until(lambda: node.status.get("preflight_waiting") == "none", 30.0, 0.1), node.status
+
+
 @pytest.mark.parametrize("graph", [(0.65, ["-p", "pose_timeout:=1.0", "-p", "cloud_hold_timeout:=1.5",
                                            "-p", "cloud_land_timeout:=5.0"])], indirect=True)
 def test_hover_thrust_estimate_in_the_status(graph):

@@ -50,7 +50,8 @@ def test_preflight_waits_for_every_check_and_the_offboard_lead():
     m = Mission({"preflight_settle": 0.5, "offboard_lead": 1.0})
     on_ground = dict(armed=False, offboard=False, fcu_landed=True)
     assert m.update(healthy(0.0, cloud_t=None, **on_ground)).state == S.PREFLIGHT
-    for missing in (dict(cloud_t=None), dict(pose_t=None), dict(link_up=False), dict(streaming_since=None)):
+    for missing in (dict(cloud_t=None), dict(pose_t=None), dict(link_up=False), dict(streaming_since=None),
+                    dict(estimator_ok=False)):
         m = Mission({"preflight_settle": 0.5, "offboard_lead": 1.0})
         for k in range(300):
             step = m.update(healthy(k * 0.01, **{**on_ground, **missing}))
@@ -83,6 +84,26 @@ def test_arming_falls_back_to_preflight_when_a_check_fails():
     m, t = fly_to(S.ARMING)
     step = m.update(healthy(t + 0.01, armed=True, offboard=False, link_up=False))
     assert step.state == S.PREFLIGHT and step.actions == ("disarm",)
+
+
+def test_no_arming_while_the_fcu_reports_no_position_estimate():
+    """PX4 arms for offboard attitude control without any position estimate (docs/autopilots.md): the
+    preflight waits, says why, and arms once the estimator is good (unknown counts as good: not every
+    FCU reports it); an estimator lost while arming goes back to the preflight and disarms."""
+    on_ground = dict(armed=False, offboard=False, fcu_landed=True)
+    m = Mission({"preflight_settle": 0.5, "offboard_lead": 1.0})
+    for k in range(300):
+        step = m.update(healthy(k * 0.01, estimator_ok=False, **on_ground))
+    assert step.state == S.PREFLIGHT and "arm" not in step.actions
+    assert m.waiting == ("the FCU's estimator has no position",)
+    for k in range(300, 500):
+        step = m.update(healthy(k * 0.01, estimator_ok=True, **on_ground))
+        if step.state == S.ARMING:
+            break
+    assert step.state == S.ARMING and step.actions == ("offboard", "arm") and m.waiting == ()
+    step = m.update(healthy(5.0, estimator_ok=False, armed=True, offboard=False, fcu_landed=True))
+    assert step.state == S.PREFLIGHT and step.actions == ("disarm",) and "estimator" in step.reason
+    m, _ = fly_to(S.LANDED)  # estimator_ok None (not reported) all the way
 
 
 def test_nominal_mission_to_landed_and_disarm():

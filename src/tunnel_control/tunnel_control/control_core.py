@@ -99,6 +99,7 @@ class ControlCore:
         self.armed = False
         self.offboard = False
         self.fcu_landed: bool | None = None
+        self.estimator_ok: bool | None = None  # None: the FCU reports no estimator status
         self._goal: tuple[np.ndarray, np.ndarray] | None = None
         self._goal_t: float | None = None
         self._goal_state: tuple[np.ndarray, float, np.ndarray] | None = None
@@ -146,8 +147,10 @@ class ControlCore:
     def on_cloud(self, t: float) -> None:
         self.cloud_t = t
 
-    def on_vehicle_state(self, armed: bool, offboard: bool, link_up: bool, landed: bool | None) -> None:
+    def on_vehicle_state(self, armed: bool, offboard: bool, link_up: bool, landed: bool | None,
+                         estimator_ok: bool | None = None) -> None:
         self.armed, self.offboard, self.link_up, self.fcu_landed = bool(armed), bool(offboard), bool(link_up), landed
+        self.estimator_ok = estimator_ok
 
     def on_terminated(self, t: float, value: bool) -> None:
         if value and not self._terminated:
@@ -272,7 +275,8 @@ class ControlCore:
         inputs = MissionInputs(
             t=t, cloud_t=self._seen(self.cloud_t), pose_t=self._seen(self._pose_t()), axis_t=self._seen(self.axis_t),
             link_up=self.link_up,
-            armed=self.armed, offboard=self.offboard, fcu_landed=self.fcu_landed, terminated_t=self.terminated_t,
+            armed=self.armed, offboard=self.offboard, fcu_landed=self.fcu_landed, estimator_ok=self.estimator_ok,
+            terminated_t=self.terminated_t,
             streaming_since=self._streaming_since, start=self._start, abort=self._abort, **self._flags(t),
         )
         self._abort = False

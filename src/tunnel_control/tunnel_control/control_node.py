@@ -6,7 +6,8 @@ Subscribes
   /navigation/terminated  std_msgs/Bool (latched): perception's step-9 termination
   /vehicle/pose           geometry_msgs/PoseStamped (map; base_link FLU in map ENU)
   /vehicle/velocity       geometry_msgs/TwistStamped (linear: map ENU)
-  /vehicle/state          diagnostic_msgs/DiagnosticStatus (latched): armed, offboard, link, landed
+  /vehicle/state          diagnostic_msgs/DiagnosticStatus (latched): armed, offboard, link, landed,
+                          estimator_ok (false: no arming, the preflight waits)
   /perception/heartbeat   std_msgs/Header (cloud_heartbeat = perception, the default): perception_node
                           sends one for every cloud that reaches it; the newest is "the clouds are
                           alive" (and perception with them)
@@ -21,7 +22,8 @@ Publishes
                           position.z = 0. Nothing is published while the mission says so
                           (preflight without pose, FCU in charge, stale pose).
   /control/mission_state  std_msgs/String (latched): PREFLIGHT ... FAILSAFE_LAND (tunnel_control.mission)
-  /control_node/status    diagnostic_msgs/DiagnosticStatus: state, reason, loop period p50/p99 ...,
+  /control_node/status    diagnostic_msgs/DiagnosticStatus: state, reason, preflight_waiting (the
+                          failing preflight checks), loop period p50/p99 ...,
                           hover_thrust (the online estimate, %.3f), hover_thrust_std,
                           hover_thrust_converged ("true"/"false")
 Calls the bridge's std_srvs/Trigger services /vehicle/offboard, /vehicle/arm, /vehicle/land,
@@ -188,9 +190,10 @@ class ControlNode(Node):
 
     def _on_vehicle_state(self, msg: DiagnosticStatus) -> None:
         kv = {k.key: k.value.strip().lower() for k in msg.values}
-        landed = {"true": True, "false": False}.get(kv.get("landed", "unknown"))
+        tri = {"true": True, "false": False}
         self.core.on_vehicle_state(kv.get("armed") == "true", kv.get("offboard") == "true",
-                                   kv.get("link") == "up", landed)
+                                   kv.get("link") == "up", tri.get(kv.get("landed", "unknown")),
+                                   tri.get(kv.get("estimator_ok", "unknown")))
 
     def _srv_start(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         self.core.request_start()
@@ -276,6 +279,7 @@ class ControlNode(Node):
         sp = self.last_setpoint
         values: dict[str, Any] = {
             "state": state.value, "reason": self.core.mission.reason, "trajectory": self.p["trajectory"],
+            "preflight_waiting": "; ".join(self.core.mission.waiting) or "none",
             "loop_period_p50_ms": self.period.percentile(50), "loop_period_p99_ms": self.period.percentile(99),
             "step_cost_p99_ms": self.step_cost.percentile(99), "stalled_cycles": self.core.stalls,
             "longest_stall_s": round(self.core.longest_stall, 3), "pose_gap_max_s": round(self.core.pose_gap_max, 3),

@@ -6,7 +6,9 @@ what the controller should track and the requests for the flight controller.
 States (``/control/mission_state``):
 
 =============== ==================================================================================
-PREFLIGHT       checks: clouds alive, pose fresh, FCU link up, setpoints streamed >= offboard_lead
+PREFLIGHT       checks: clouds alive, pose fresh, FCU link up, the FCU's estimator not reported bad
+                (PX4 arms for offboard attitude without any position estimate), setpoints
+                streamed >= offboard_lead
 ARMING          requests offboard + arm (retried), waits for the FCU to report both
 TAKEOFF         vertical climb to takeoff_altitude
 AUTONOMOUS      follows the axis estimates (minjerk | trapezoid | velocity)
@@ -96,6 +98,8 @@ MISSION_PARAMS = ParamSet(
         Param("offboard_lead", 1.0, "stream setpoints this long before requesting offboard (PX4 rule)", "s",
               at_least=0.0),
         Param("preflight_settle", 1.0, "the checks must hold this long before arming", "s", at_least=0.0),
+        Param("estimator_check", True, "no arming while the FCU reports its estimator without a position "
+              "(estimator_ok false on /vehicle/state; PX4 arms for offboard attitude without one)"),
         Param("arming_retry", 1.0, "repeat an unanswered arm / offboard / disarm request after this long", "s",
               greater_than=0.0),
         Param("arming_timeout", 10.0, "give up arming after this long", "s", greater_than=0.0),
@@ -130,6 +134,7 @@ class MissionInputs:
     armed: bool = False
     offboard: bool = False
     fcu_landed: bool | None = None  # the FCU's land detector (None = unknown)
+    estimator_ok: bool | None = None  # the FCU's estimator has a position (None = not reported)
     terminated_t: float | None = None  # last rising edge of perception's terminated flag
     streaming_since: float | None = None  # setpoints published without a gap since then
     takeoff_done: bool = False  # at the takeoff altitude, settled
@@ -164,6 +169,7 @@ class Mission:
         self.fcu_in_charge = False
         self.resumes = 0
         self._checks_since: float | None = None
+        self.waiting: tuple[str, ...] = ()  # the preflight checks failing (PREFLIGHT, ARMING)
         self._requested: dict[str, float] = {}
         self._hold_cause = ""
         self._resume_state = MissionState.AUTONOMOUS
@@ -239,6 +245,13 @@ class Mission:
             self._request(t, "disarm", actions)
         return MissionStep(self.state, self.track(inp), tuple(actions), self.state != before, self.reason)
 
+    def _ground_checks(self, inp: MissionInputs, pose_ok: bool, cloud_age: float) -> tuple[str, ...]:
+        """The preflight checks that fail now (``waiting``, in the node's status)."""
+        failing = (("no point cloud", cloud_age > self.p["cloud_hold_timeout"]), ("vehicle pose stale", not pose_ok),
+                   ("FCU link down", not inp.link_up),
+                   ("the FCU's estimator has no position", inp.estimator_ok is False and self.p["estimator_check"]))
+        return tuple(name for name, bad in failing if bad)
+
     def _airborne_failsafes(self, inp: MissionInputs, pose_ok: bool, actions: list[str]) -> bool:
         """Disarm, pose/link loss, offboard loss; True when one fired."""
         t = inp.t
@@ -280,8 +293,8 @@ class Mission:
         if s == MissionState.PREFLIGHT:
             if inp.start:
                 self._started = True
-            ok = (cloud_age <= p["cloud_hold_timeout"] and pose_ok and inp.link_up
-                  and (p["autostart"] or self._started))
+            self.waiting = self._ground_checks(inp, pose_ok, cloud_age)
+            ok = not self.waiting and (p["autostart"] or self._started)
             self._checks_since = (self._checks_since if self._checks_since is not None else t) if ok else None
             streamed = inp.streaming_since is not None and t - inp.streaming_since >= p["offboard_lead"]
             if ok and streamed and t - self._checks_since >= p["preflight_settle"]:
@@ -289,8 +302,9 @@ class Mission:
                 self._request(t, "offboard", actions)
                 self._request(t, "arm", actions)
         elif s == MissionState.ARMING:
-            if not (cloud_age <= p["cloud_hold_timeout"] and pose_ok and inp.link_up):
-                self._go(t, MissionState.PREFLIGHT, "a preflight check failed while arming")
+            self.waiting = self._ground_checks(inp, pose_ok, cloud_age)
+            if self.waiting:
+                self._go(t, MissionState.PREFLIGHT, f"a preflight check failed while arming: {self.waiting[0]}")
                 self._checks_since = None
                 if inp.armed:
                     actions.append("disarm")
