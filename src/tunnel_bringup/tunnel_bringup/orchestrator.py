@@ -344,7 +344,9 @@ class Orchestrator:
                                 "(is it running? check fcu_url: port, baud rate, udpin/udpout)")
             return EXIT_FCU
         bad = log.estimator_bad_since
-        if log.state == "PREFLIGHT" and bad is not None and now - bad > s["estimator_timeout"]:
+        waiting = log.statuses.get("control_node", {}).get("preflight_waiting", "")
+        if log.state == "PREFLIGHT" and "estimator" in waiting and bad is not None \
+                and now - bad > s["estimator_timeout"]:
             self.stop_reason = (f"the flight controller's estimator has had no position for "
                                 f"{s['estimator_timeout']:g} s (estimator_ok false): control_node does not arm "
                                 "without one (is its vision or GPS input running?)")

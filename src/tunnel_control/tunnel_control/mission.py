@@ -243,6 +243,8 @@ class Mission:
             self._state_logic(inp, pose_ok, cloud_age, actions)
         if self.state == MissionState.LANDED and inp.armed:
             self._request(t, "disarm", actions)
+        if self.state not in (MissionState.PREFLIGHT, MissionState.ARMING):
+            self.waiting = ()
         return MissionStep(self.state, self.track(inp), tuple(actions), self.state != before, self.reason)
 
     def _ground_checks(self, inp: MissionInputs, pose_ok: bool, cloud_age: float) -> tuple[str, ...]:
