@@ -21,11 +21,13 @@ mavlink_bridge_node:
     telemetry_rate: 50.0                # Hz, LOCAL_POSITION_NED + ATTITUDE_QUATERNION (or ODOMETRY)
     status_rate: 2.0                    # Hz, SYS_STATUS, EXTENDED_SYS_STATE, ESTIMATOR_STATUS
     pose_source: local_position         # or odometry
-    vision_topic: ""                    # the T265 pose (PoseStamped, base_link in map), e.g. /t265/pose
+    vision_topic: ""                    # the VIO of base_link in map, e.g. a T265's /camera/odom/sample
+    vision_type: pose                   # pose (PoseStamped) or odometry (nav_msgs/Odometry: velocity sent too)
     vision_message: odometry            # or vision_position_estimate
     vision_rate: 30.0                   # Hz (PX4 wants 30-50)
     vision_position_std: [0.05, 0.05, 0.05]   # m, map x y z
     vision_angle_std: [0.05, 0.05, 0.05]      # rad, roll pitch yaw
+    vision_velocity_std: 0.05           # m/s (vision_type odometry)
     takeoff_altitude: 1.0               # m above home for /vehicle/takeoff
     signing_key_file: ""                # MAVLink 2 signing key; set the same key on PX4 (MAV_n_... / QGC)
     signing_link_id: 1

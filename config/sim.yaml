@@ -26,7 +26,8 @@ sim_node:
     fcu.remote_port: 14540         # ... and sends to the bridge here, as PX4 SITL does
     fcu.hover_thrust: 0.5
     fcu.vision_required: true      # no GNSS in a tunnel: the EKF has a position only from vision ...
-    vision_topic: /t265/pose       # ... a simulated T265 (true pose + drift + noise), as on the paper's vehicle
+    vision_topic: /t265/odom       # ... a simulated T265 (nav_msgs/Odometry: true pose + drift + noise, true
+                                   # velocity + noise), as on the paper's vehicle
     vision_rate: 30.0
 
 mavlink_bridge_node:
@@ -34,7 +35,8 @@ mavlink_bridge_node:
     fcu_url: udpin:127.0.0.1:14540
     autopilot: auto                # PX4 or ArduPilot, from the heartbeat
     setpoint_rate: 100.0
-    vision_topic: /t265/pose       # sent to the FCU as ODOMETRY (EKF2_EV_CTRL / VISO_TYPE)
+    vision_topic: /t265/odom       # sent to the FCU as ODOMETRY, pose and velocity (EKF2_EV_CTRL / VISO_TYPE)
+    vision_type: odometry
 
 perception_node:
   ros__parameters:

@@ -20,7 +20,8 @@ mavlink_bridge_node:
     fcu_url: /dev/ttyACM0,921600   # ./tunnelnav fly --fcu overrides it
     autopilot: auto                # px4 or ardupilot from the heartbeat; set it to insist on one
     setpoint_rate: 100.0
-    vision_topic: ""               # e.g. the T265 odometry as PoseStamped, sent as ODOMETRY
+    vision_topic: ""               # e.g. a T265's /camera/odom/sample, sent as ODOMETRY ...
+    vision_type: odometry          # ... with its velocity (nav_msgs/Odometry); pose = a PoseStamped
 
 perception_node:
   ros__parameters:

@@ -32,8 +32,8 @@ URLS = {"px4": "udpin:127.0.0.1:14540", "ardupilot": "tcp:127.0.0.1:5760"}
 #: Vision only (GPS off, the estimator on external vision), per autopilot: test_sitl_vision.py says where each
 #: name is defined in the built sources.
 VISION = {
-    "px4": {"SIM_GPS_USED": 0, "SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 11, "EKF2_HGT_REF": 3,
-            "EKF2_MAG_TYPE": 5},
+    "px4": {"SIM_GPS_USED": 0, "SYS_HAS_GPS": 0, "EKF2_GPS_CTRL": 0, "EKF2_EV_CTRL": 15, "EKF2_HGT_REF": 3,
+            "EKF2_MAG_TYPE": 5, "EKF2_EVP_NOISE": 0.05, "EKF2_EVV_NOISE": 0.05, "EKF2_EVA_NOISE": 0.05},
     "ardupilot": {"GPS1_TYPE": 0, "VISO_TYPE": 1, "EK3_SRC1_POSXY": 6, "EK3_SRC1_VELXY": 6, "EK3_SRC1_POSZ": 6,
                   "EK3_SRC1_YAW": 6},
 }
@@ -202,7 +202,8 @@ def estimate_error(bag: Path, truth_topic: str = "/sim/fcu_truth") -> tuple[floa
         cons = [c for c in reader.connections if c.topic in tracks]
         for con, _, raw in reader.messages(connections=cons):
             msg = reader.deserialize(raw, con.msgtype)
-            p, s = msg.pose.position, msg.header.stamp
+            pose = msg.pose.pose if con.msgtype == "nav_msgs/msg/Odometry" else msg.pose
+            p, s = pose.position, msg.header.stamp
             tracks[con.topic].append((s.sec + s.nanosec * 1e-9, p.x, p.y, p.z))
     est, truth = np.array(tracks["/vehicle/pose"]), np.array(tracks[truth_topic])
     assert len(est) > 10 and len(truth) > 10, {k: len(v) for k, v in tracks.items()}

@@ -13,7 +13,7 @@ import socket
 import threading
 import time
 
-from tunnel_mavlink_bridge.vision import RATE_TOLERANCE
+from tunnel_mavlink_bridge.vision import RATE_BURST
 from tunnel_mavlink_bridge.wire import mavlink
 
 HOVER = 0.5
@@ -174,9 +174,9 @@ def test_vision_poses_reach_the_fcu_rate_limited(make_fcu, make_bridge, wait):
         time.sleep(0.01)
     span = time.monotonic() - t0
     fwd = bridge.vision
-    # the limit's rule, however the loop was paced: never two poses closer than 0.9 / 30 Hz
-    assert fwd.forwarded + fwd.decimated == submitted and fwd.decimated > 0
-    assert fwd.forwarded <= span * 30.0 / RATE_TOLERANCE + 1, (fwd.forwarded, span)
+    # the limit's rule, however the loop was paced: 30 Hz of stamps, and a credit of RATE_BURST periods
+    assert fwd.forwarded + fwd.decimated + fwd.stale == submitted and fwd.decimated > 0
+    assert fwd.forwarded <= span * 30.0 + RATE_BURST + 1, (fwd.forwarded, span)
     assert bridge.arm().ok  # (while the poses are fresh)
     assert wait(lambda: fcu.counters.vision == fwd.forwarded, 15.0), (fcu.counters.vision, fwd.forwarded)
     assert wait(lambda: bridge.state.estimator_ok is True, 15.0)

@@ -1,8 +1,10 @@
 """Vision only, as in a tunnel: GPS off on both SITLs, the bridge sends the simulated T265 (the SITL's own
-ground truth + drift + noise, `demo --fcu URL --vision`) as ODOMETRY, and the autopilot's estimate follows it.
+ground truth + drift + noise, `demo --fcu URL --vision`) as ODOMETRY with its velocity, and the autopilot's
+estimate follows it.
 
 Parameter names checked in the built sources: PX4 ekf2 params_external_vision.yaml (EKF2_EV_CTRL bits 0
-horizontal position, 1 vertical position, 3 yaw; no velocity: the bridge sends none), params_gnss.yaml
+horizontal position, 1 vertical position, 2 velocity, 3 yaw; EKF2_EVP_NOISE / EVV_NOISE / EVA_NOISE, the
+floors under the message's variances, set to the bridge's vision_*_std), params_gnss.yaml
 (EKF2_GPS_CTRL), module.yaml (EKF2_HGT_REF 3 = Vision), sensor_gps_sim (SIM_GPS_USED: 0 satellites);
 ArduPilot AP_GPS.cpp (GPS1_TYPE), AP_NavEKF_Source.cpp (EK3_SRC1_POSXY/VELXY/POSZ/YAW 6 = ExternalNav),
 AP_VisualOdom.cpp (VISO_TYPE 1 = MAVLink), system_params.c (SYS_HAS_GPS), params_magnetometer.yaml

@@ -249,15 +249,15 @@ def _link_loss_delay(timeout: float) -> float | None:
 
 def bench_vision_forwarding(seconds: float = 2.0, camera_hz: float = 100.0, limit_hz: float = 30.0
                             ) -> list[BenchResult]:
-    """Vision poses from a ``camera_hz`` source through the bridge's rate limit (``vision_rate``),
-    on the wall clock: the rate that goes out (the rule itself is tested on an injected clock)."""
+    """Vision poses from a ``camera_hz`` source, stamped with the wall clock, through the bridge's rate
+    limit (``vision_rate``): the rate that goes out (the rule itself is tested on given stamps)."""
     from tunnel_mavlink_bridge.vision import VisionForwarder
 
     fwd = VisionForwarder(rate_hz=limit_hz)
     t0 = time.monotonic()
     k = 0
     while (now := time.monotonic()) < t0 + seconds:
-        fwd.encode([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], k, now)
+        fwd.encode([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], int(now * 1e6))
         k += 1
         time.sleep(max(0.0, t0 + k / camera_hz - time.monotonic()))
     span = time.monotonic() - t0

@@ -276,7 +276,8 @@ DYNAMIC_TOPICS: dict[tuple[str, str], tuple[str, ...]] = {
     ("control_node", "topic"): ("/camera/<name>/points",),
     ("sim_node", "self.p['vision_topic']"): ("<vision_topic>",),
     ("mavlink_bridge_node", "values['vision_topic']"): ("<vision_topic>",),
-    ("sim_node", "self.p['pose_topic']"): ("/vehicle/pose", "<truth_topic>"),
+    ("sim_node", "self.p['pose_topic']"): ("/vehicle/pose",),
+    ("sim_node", "self.p['truth_topic']"): ("<truth_topic>",),
     ("mavlink_bridge_node", "values['truth_topic']"): ("<truth_topic>",),
     ("mavlink_bridge_node", "f'/vehicle/{name}'"): ("/vehicle/<command>",),
     ("control_node", "f'/vehicle/{a}'"): ("/vehicle/<command>",),
@@ -312,8 +313,8 @@ TOPIC_MEANINGS: dict[str, str] = {
     "/vehicle/pose": "the flight controller's pose of base_link in map (50 Hz)",
     "/vehicle/velocity": "its velocity in map",
     "/vehicle/state": "armed, mode, offboard, link, landed, battery, estimator_ok (on change and at 1 Hz)",
-    "<vision_topic>": "visual odometry of base_link in map, forwarded to the FCU (parameter `vision_topic`; "
-                      "the sim profile: `/t265/pose`, sim_node's simulated T265)",
+    "<vision_topic>": "visual odometry of base_link in map, forwarded to the FCU with its velocity (parameters "
+                      "`vision_topic`, `vision_type`; the sim profile: `/t265/odom`, sim_node's simulated T265)",
     "<truth_topic>": "SITL only: the simulator's ground truth of base_link, ENU from its first fix (parameter "
                      "`truth_topic`; `demo --fcu URL --vision`: `/sim/fcu_truth`, sim_node renders from it)",
     "/sim/true_pose": "the simulated vehicle's true pose",

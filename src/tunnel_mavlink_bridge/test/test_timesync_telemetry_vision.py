@@ -128,10 +128,10 @@ def test_px4_mode_numbers():
     assert spec.command == mavlink.MAV_CMD_DO_SET_MODE and spec.params == (1.0, 6.0, 0.0)
 
 
-def test_vision_odometry_message_and_rate_limit():
+def test_vision_odometry_message():
     fwd = VisionForwarder(rate_hz=30.0, position_std=(0.1, 0.2, 0.3), angle_std=(0.01, 0.02, 0.03))
     q = quat_from_rpy(0.0, 0.0, math.pi / 2)
-    msg = fwd.encode([1.0, 2.0, 3.0], q, 123_456, now=10.0)
+    msg = fwd.encode([1.0, 2.0, 3.0], q, 123_456)
     assert msg.get_type() == "ODOMETRY"
     assert (msg.frame_id, msg.child_frame_id) == (mavlink.MAV_FRAME_LOCAL_FRD, mavlink.MAV_FRAME_BODY_FRD)
     assert (msg.x, msg.y, msg.z) == (2.0, 1.0, -3.0) and msg.time_usec == 123_456
@@ -140,9 +140,60 @@ def test_vision_odometry_message_and_rate_limit():
     cov = msg.pose_covariance
     assert [cov[0], cov[6], cov[11]] == pytest.approx([0.04, 0.01, 0.09])  # north var = map y var
     assert [cov[15], cov[18], cov[20]] == pytest.approx([1e-4, 4e-4, 9e-4])
-    assert fwd.encode([1.0, 2.0, 3.0], q, 0, now=10.01) is None  # 100 Hz in, 30 Hz out
-    assert fwd.encode([1.0, 2.0, 3.0], q, 0, now=10.0 + 1 / 30) is not None
     with pytest.raises(ValueError):
-        fwd.encode([math.nan, 0.0, 0.0], q, 0, now=20.0)
-    vpe = VisionForwarder(message="vision_position_estimate").encode([0, 0, 0], q, 5, now=0.0)
+        fwd.encode([math.nan, 0.0, 0.0], q, 200_000)
+    with pytest.raises(ValueError):
+        fwd.encode([0.0, 0.0, 0.0], q, 300_000, velocity_enu=[math.inf, 0.0, 0.0])
+    vpe = VisionForwarder(message="vision_position_estimate").encode([0, 0, 0], q, 5)
     assert vpe.get_type() == "VISION_POSITION_ESTIMATE" and vpe.yaw == pytest.approx(0.0, abs=1e-9)
+
+
+def test_vision_velocity_goes_out_in_body_frd():
+    fwd = VisionForwarder(velocity_std=0.1)
+    q = quat_from_rpy(0.0, 0.0, math.pi / 2)  # facing north (map y)
+    msg = fwd.encode([0.0, 0.0, 0.0], q, 1_000, velocity_enu=[0.0, 2.0, 0.5])  # 2 m/s north, climbing
+    assert (msg.vx, msg.vy, msg.vz) == pytest.approx((2.0, 0.0, -0.5), abs=1e-9)  # forward, down negative
+    cov = msg.velocity_covariance
+    assert [cov[0], cov[6], cov[11]] == pytest.approx([0.01] * 3) and math.isnan(cov[15])
+    east = fwd.encode([0.0, 0.0, 0.0], q, 1_000_000, velocity_enu=[1.0, 0.0, 0.0])
+    assert (east.vx, east.vy) == pytest.approx((0.0, 1.0), abs=1e-9)  # east of a north-facing vehicle: right
+
+
+def _forwarded(stamps_us: list[int], rate_hz: float = 30.0) -> tuple[int, VisionForwarder]:
+    fwd = VisionForwarder(rate_hz=rate_hz)
+    q = [0.0, 0.0, 0.0, 1.0]
+    return sum(fwd.encode([0.0, 0.0, 0.0], q, t) is not None for t in stamps_us), fwd
+
+
+def test_vision_rate_limit_keeps_an_uneven_camera_at_the_rate_whole():
+    rng = np.random.default_rng(3)
+    # 30 Hz, each stamp up to 30 ms late (a timer behind a busy executor): intervals 3-63 ms
+    stamps = np.sort(np.arange(1, 601) * 1e6 / 30 + rng.uniform(0, 30_000, 600)).astype(int)
+    n, fwd = _forwarded(list(stamps))
+    assert n == len(stamps), (n, fwd.decimated)
+    # the rule it replaces (0.9 periods since the last one forwarded) held back a third of them
+    kept, last = 0, -math.inf
+    for t in stamps:
+        if t - last >= 0.9e6 / 30:
+            kept, last = kept + 1, t
+    assert kept < 0.85 * len(stamps)
+
+
+def test_vision_rate_limit_thins_a_faster_camera_to_the_rate():
+    stamps = [int(k * 1e6 / 100) for k in range(1, 1001)]  # 100 Hz for 10 s
+    n, fwd = _forwarded(stamps)
+    assert 299 <= n <= 302 and fwd.decimated == 1000 - n
+    # never more than two in a row without a period of stamps between them
+    fwd = VisionForwarder(rate_hz=30.0)
+    sent = [t for t in stamps if fwd.encode([0, 0, 0], [0, 0, 0, 1], t) is not None]
+    assert np.all(np.diff(sent)[1:] >= 20_000)
+
+
+def test_vision_rate_limit_drops_stale_poses_and_survives_a_clock_restart():
+    q = [0.0, 0.0, 0.0, 1.0]
+    fwd = VisionForwarder(rate_hz=30.0)
+    assert fwd.encode([0, 0, 0], q, 5_000_000) is not None
+    assert fwd.encode([0, 0, 0], q, 5_000_000) is None and fwd.encode([0, 0, 0], q, 4_900_000) is None
+    assert fwd.stale == 2
+    assert fwd.encode([0, 0, 0], q, 1_000) is not None  # 5 s back: a restarted clock, counted afresh
+    assert fwd.encode([0, 0, 0], q, 40_000) is not None

@@ -91,7 +91,7 @@ class MavlinkBridge:
         self._origin_seen = threading.Event()
         self.origin_state = "not needed"
         self.vision = VisionForwarder(config.vision_rate, config.vision_position_std, config.vision_angle_std,
-                                      config.vision_message)
+                                      config.vision_message, config.vision_velocity_std)
         self._streams_wanted = threading.Event()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
@@ -140,13 +140,14 @@ class MavlinkBridge:
         return None
 
     def submit_vision(self, position_enu: Sequence[float], q_enu_flu_xyzw: Sequence[float],
-                      stamp_s: float = 0.0) -> str | None:
-        """Forward a vision pose (rate-limited); returns why it was dropped, or None."""
+                      stamp_s: float = 0.0, velocity_enu: Sequence[float] | None = None) -> str | None:
+        """Forward a vision pose (rate-limited), with the odometry's velocity in map when it has one;
+        returns why it was dropped, or None."""
         if not self.link.up:
             return None
         stamp_us = int((stamp_s if stamp_s > 0 else self._ros_now_ns() * 1e-9) * 1e6)
         try:
-            msg = self.vision.encode(position_enu, q_enu_flu_xyzw, stamp_us, time.monotonic())
+            msg = self.vision.encode(position_enu, q_enu_flu_xyzw, stamp_us, velocity_enu)
         except ValueError as exc:
             self.vision_dropped += 1
             return str(exc)
@@ -253,7 +254,8 @@ class MavlinkBridge:
             "link_lost": s.link_lost, "setpoint_stream_hz": self.streamer.monitor.rate_hz(now),
             "setpoints_sent": self.streamer.stats.sent, "setpoint_repeats": self.streamer.stats.repeats,
             "setpoint_stops": self.streamer.stats.stale_stops, "setpoints_dropped": self.setpoints_dropped,
-            "vision_forwarded": self.vision.forwarded, "vision_dropped": self.vision_dropped,
+            "vision_forwarded": self.vision.forwarded, "vision_decimated": self.vision.decimated,
+            "vision_stale": self.vision.stale, "vision_dropped": self.vision_dropped,
             "truth_received": self.truth.received,
             "timesync": "synced" if self.timesync.synced else "unsynced",
             "timesync_rtt_ms": (self.timesync.rtt_ns or 0) / 1e6, "streams_requested": self.streams_requested,

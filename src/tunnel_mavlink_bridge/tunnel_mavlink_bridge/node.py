@@ -5,8 +5,10 @@ ENU, angular = body rates in base_link FLU), ``/vehicle/state`` (DiagnosticStatu
 mode, offboard, link, landed, battery_v, battery_pct, estimator_ok; ERROR while the link is lost)
 and ``/mavlink_bridge/status``. Subscribes ``/control/setpoint`` (PoseStamped: orientation = desired
 attitude, position.x = normalised thrust, position.y = yaw-rate feed-forward) and, when
-``vision_topic`` is set, the visual-odometry PoseStamped. With ``truth_topic`` set (SITL only) it
-publishes there the simulator's ground truth (:mod:`.sim_truth`). Services (std_srvs/Trigger):
+``vision_topic`` is set, the visual odometry: a PoseStamped, or (``vision_type: odometry``) a VIO's
+nav_msgs/Odometry, whose velocity (twist in base_link, REP 105) goes to the FCU too. With
+``truth_topic`` set (SITL only) it publishes there the simulator's ground truth (:mod:`.sim_truth`)
+as a nav_msgs/Odometry. Services (std_srvs/Trigger):
 ``/vehicle/arm``, ``/vehicle/disarm``, ``/vehicle/offboard``, ``/vehicle/takeoff``, ``/vehicle/land``;
 the response message is the FCU's answer in words.
 
@@ -17,6 +19,7 @@ costs much less CPU per setpoint than a multi-threaded one).
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 from typing import Any
@@ -24,6 +27,7 @@ from typing import Any
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
@@ -39,6 +43,7 @@ from tunnel_common.node_support import (
     run_node,
     stamp_to_seconds,
 )
+from tunnel_common.odometry import fill_odometry, odometry_state
 from tunnel_common.throttle import WarningThrottle
 from tunnel_mavlink_bridge.bridge import MavlinkBridge
 from tunnel_mavlink_bridge.commands import CommandOutcome
@@ -83,14 +88,16 @@ class MavlinkBridgeNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, "/vehicle/pose", COMMAND_QOS)
         self._velocity_pub = self.create_publisher(TwistStamped, "/vehicle/velocity", COMMAND_QOS)
         self._state_pub = self.create_publisher(DiagnosticStatus, "/vehicle/state", LATCHED_QOS)
-        self._truth_pub = (self.create_publisher(PoseStamped, values["truth_topic"], COMMAND_QOS)
+        self._truth_pub = (self.create_publisher(Odometry, values["truth_topic"], COMMAND_QOS)
                            if values["truth_topic"] else None)
         self.bridge = MavlinkBridge(config, on_pose=self._publish_pose, on_state=self._publish_state,
                                     on_truth=self._publish_truth if self._truth_pub is not None else None,
                                     logger=self._log, ros_now_ns=lambda: self.get_clock().now().nanoseconds)
         self.bridge.start()  # InputError (port in use, no device) -> one line, exit 2
         self.create_subscription(PoseStamped, "/control/setpoint", self._on_setpoint, COMMAND_QOS)
-        if values["vision_topic"]:
+        if values["vision_topic"] and values["vision_type"] == "odometry":
+            self.create_subscription(Odometry, values["vision_topic"], self._on_vision_odometry, SENSOR_QOS)
+        elif values["vision_topic"]:
             self.create_subscription(PoseStamped, values["vision_topic"], self._on_vision, SENSOR_QOS)
         services = MutuallyExclusiveCallbackGroup()  # one command at a time, never blocking the setpoints
         for name, call in (("arm", self.bridge.arm), ("disarm", self.bridge.disarm),
@@ -124,6 +131,17 @@ class MavlinkBridgeNode(Node):
         why = self.bridge.submit_vision((p.x, p.y, p.z), (o.x, o.y, o.z, o.w), stamp_to_seconds(msg.header.stamp))
         if why:
             self._log.warning(f"vision pose dropped: {why}")
+
+    def _on_vision_odometry(self, msg: Odometry) -> None:
+        try:
+            position, quat, velocity = odometry_state(msg)
+        except ValueError as exc:
+            self._log.warning(f"vision odometry dropped: {exc}")
+            return
+        why = self.bridge.submit_vision(position, quat, stamp_to_seconds(msg.header.stamp),
+                                        None if any(math.isnan(v) for v in velocity) else velocity)
+        if why:
+            self._log.warning(f"vision odometry dropped: {why}")
 
     def _service(self, call: Any) -> Any:
         """A coroutine service callback (in its own callback group): the command runs, and waits for
@@ -170,13 +188,11 @@ class MavlinkBridgeNode(Node):
 
     def _publish_truth(self, truth: TruePose, now_ns: int) -> None:
         """The SITL simulator's ground truth (truth_topic), stamped on arrival."""
-        msg = PoseStamped()
+        msg = Odometry()
         msg.header.stamp = _stamp(now_ns)
         msg.header.frame_id = self._frame_id
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(x) for x in truth.position)
-        o = msg.pose.orientation
-        o.x, o.y, o.z, o.w = (float(x) for x in truth.attitude)
-        self._truth_pub.publish(msg)
+        msg.child_frame_id = "base_link"
+        self._truth_pub.publish(fill_odometry(msg, truth.position, truth.attitude, truth.velocity))
 
     def _publish_state(self, state: VehicleState) -> None:
         msg = DiagnosticStatus()

@@ -9,7 +9,7 @@ from tunnel_common.params import Param, ParamSet, require
 from tunnel_mavlink_bridge.fcu_url import parse_fcu_url
 from tunnel_mavlink_bridge.link import LinkConfig
 from tunnel_mavlink_bridge.telemetry import POSE_SOURCES
-from tunnel_mavlink_bridge.vision import VISION_MESSAGES
+from tunnel_mavlink_bridge.vision import VISION_MESSAGES, VISION_TYPES
 from tunnel_mavlink_bridge.wire import load_signing_key
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
@@ -56,7 +56,10 @@ BRIDGE_PARAMS = ParamSet(
               greater_than=0.0, at_most=50.0),
         Param("pose_source", "local_position", "LOCAL_POSITION_NED + ATTITUDE_QUATERNION, or ODOMETRY",
               choices=POSE_SOURCES),
-        Param("vision_topic", "", "PoseStamped visual odometry (base_link in map) to send to the FCU; '' = none"),
+        Param("vision_topic", "", "visual odometry of base_link in map to send to the FCU (vision_type); '' = none"),
+        Param("vision_type", "pose", "vision_topic's type: 'pose' = geometry_msgs/PoseStamped; 'odometry' = "
+              "nav_msgs/Odometry (a VIO driver's, e.g. the T265's odom/sample), whose velocity is sent too",
+              choices=VISION_TYPES),
         Param("vision_message", "odometry", "how vision poses are sent", choices=VISION_MESSAGES),
         Param("vision_rate", 30.0, "largest rate of vision messages (PX4 wants 30-50 Hz)", "Hz", greater_than=0.0,
               at_most=50.0),
@@ -64,10 +67,12 @@ BRIDGE_PARAMS = ParamSet(
               length=3, greater_than=0.0),
         Param("vision_angle_std", [0.05, 0.05, 0.05], "vision attitude standard deviation (roll, pitch, yaw)", "rad",
               length=3, greater_than=0.0),
+        Param("vision_velocity_std", 0.05, "vision velocity standard deviation (vision_type odometry)", "m/s",
+              greater_than=0.0),
         Param("takeoff_altitude", 1.0, "/vehicle/takeoff climbs this far above home", "m", greater_than=0.0,
               at_most=100.0),
         Param("truth_topic", "", "SITL only: publish the simulator's ground truth (PX4 SIH HIL_STATE_QUATERNION, "
-              "ArduPilot SIM_STATE) here as a PoseStamped in a local ENU frame from its first fix; '' = off"),
+              "ArduPilot SIM_STATE) here as a nav_msgs/Odometry in a local ENU frame from its first fix; '' = off"),
         Param("truth_rate", 50.0, "requested rate of the ground-truth stream (truth_topic)", "Hz", greater_than=0.0,
               at_most=250.0),
         Param("signing_key_file", "", "MAVLink 2 signing key (32 bytes, 64 hex digits or a passphrase); '' = off"),
@@ -104,13 +109,15 @@ class BridgeConfig:
     vision_rate: float = 30.0
     vision_position_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
     vision_angle_std: tuple[float, float, float] = (0.05, 0.05, 0.05)
+    vision_velocity_std: float = 0.05
     takeoff_altitude: float = 1.0
     truth_rate: float = 0.0  # SITL ground truth requested at this rate (0 = not requested)
 
     @classmethod
     def from_params(cls, values: dict[str, Any] | None = None) -> BridgeConfig:
         """Validate ``values`` through BRIDGE_PARAMS (raises ParameterError/InputError); ROS-only
-        parameters (vision_topic, frame_id) are ignored here; the truth stream is requested when truth_topic is set."""
+        parameters (vision_topic, vision_type, frame_id) are ignored here; the truth stream is requested
+        when truth_topic is set."""
         p = BRIDGE_PARAMS.validate(values or {})
         key = load_signing_key(p["signing_key_file"]) if p["signing_key_file"] else None
         link = LinkConfig(url=parse_fcu_url(p["fcu_url"]), system_id=p["system_id"], component_id=p["component_id"],
@@ -125,4 +132,5 @@ class BridgeConfig:
                    telemetry_rate=p["telemetry_rate"], status_rate=p["status_rate"], pose_source=p["pose_source"],
                    vision_message=p["vision_message"], vision_rate=p["vision_rate"],
                    vision_position_std=tuple(p["vision_position_std"]), vision_angle_std=tuple(p["vision_angle_std"]),
+                   vision_velocity_std=p["vision_velocity_std"],
                    takeoff_altitude=p["takeoff_altitude"], truth_rate=p["truth_rate"] if p["truth_topic"] else 0.0)

@@ -9,9 +9,11 @@ Publishes
   /camera/<name>/points  sensor_msgs/PointCloud2 (frame <name>_optical), SENSOR_QOS, at camera_rate
   /sim/true_pose         geometry_msgs/PoseStamped (map): ground truth, for plots and checks
   /sim/clearance         std_msgs/Float64: distance from the vehicle to the true wall (m)
-  <vision_topic>         geometry_msgs/PoseStamped (map), SENSOR_QOS, at vision_rate: a simulated
-                         visual odometry (the paper's T265): the true pose plus a random-walk drift
-                         and white noise; the bridge sends it to the FCU as ODOMETRY (fcu=builtin)
+  <vision_topic>         nav_msgs/Odometry (map -> base_link; vision_type odometry, as a T265 driver's
+                         odom/sample) or geometry_msgs/PoseStamped (map; vision_type pose), SENSOR_QOS,
+                         at vision_rate: a simulated visual odometry (the paper's T265): the true pose
+                         plus a random-walk drift and white noise, the true velocity plus white noise;
+                         the bridge sends it to the FCU as ODOMETRY
   /sim_node/status       diagnostic_msgs/DiagnosticStatus
 Subscribes
   /control/mission_state std_msgs/String: the mode column of trajectory.csv
@@ -25,10 +27,10 @@ and the plots of Fig. 15-20 (velocity_distance.png, thrust_attitude.png with the
 flies) renders from the autopilot's own /vehicle/pose instead. The tunnel is placed at the first
 pose: its start (on its floor) at the vehicle's position, its start heading along the vehicle's
 yaw. Everything logged (trajectory.csv, summary, plots) is in the tunnel's frame.
-With ``pose_topic`` set to the bridge's ``truth_topic`` (a SITL's own ground truth, not its
-estimate; ``tunnelnav demo --fcu URL --vision``) the cameras are rendered from the truth, and
-``vision_topic`` may be set: the simulated visual odometry is then derived from that truth and
-published in map (the truth's frame), for the bridge to send to the autopilot.
+With ``truth_topic`` set to the bridge's ``truth_topic`` (a SITL's own ground truth as a
+nav_msgs/Odometry, not its estimate; ``tunnelnav demo --fcu URL --vision``) the cameras are rendered
+from the truth, and ``vision_topic`` may be set: the simulated visual odometry is then derived from
+that truth and published in map (the truth's frame), for the bridge to send to the autopilot.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64, String
@@ -66,8 +69,10 @@ from tunnel_common.node_support import (
     run_node,
     stamp_to_seconds,
 )
+from tunnel_common.odometry import fill_odometry, odometry_state
 from tunnel_common.params import Param, ParamSet
 from tunnel_control.mission import NEAR_FLOOR
+from tunnel_mavlink_bridge.vision import VISION_TYPES
 from tunnel_perception.pointcloud2 import encode
 from tunnel_perception.rig import CAMERAS_PARAM, camera_param_set, mounts_from_parameters
 from tunnel_sim import plots
@@ -121,21 +126,26 @@ BASE_PARAMS = ParamSet("sim_node", (
     Param("camera_noise", True, "depth noise and dropout holes as the camera model says"),
     Param("fcu", "builtin", "builtin: run the simulated PX4 here; external: render from /vehicle/pose",
           choices=("builtin", "external")),
-    Param("pose_topic", "/vehicle/pose", "fcu=external: the vehicle's pose to render from (/vehicle/pose: the "
-          "autopilot's estimate; the bridge's truth_topic: a SITL's ground truth)"),
+    Param("pose_topic", "/vehicle/pose", "fcu=external: the vehicle's pose (PoseStamped) to render from: the "
+          "autopilot's estimate"),
+    Param("truth_topic", "", "fcu=external: render from this nav_msgs/Odometry instead (the bridge's truth_topic: "
+          "a SITL's ground truth); '' = pose_topic"),
     Param("output_dir", "", "write trajectory.csv, world.ply, summary.json and plots here ('' = none)"),
     Param("log_rate", 20.0, "rate of the true-state log and /sim/true_pose", "Hz", greater_than=0.0, at_most=200.0),
     Param("vehicle_radius", 0.2, "closer to the true wall than this counts as a collision", "m", greater_than=0.0),
     Param("d_safe", 0.45, "safety distance drawn in the plots", "m", greater_than=0.0),
     Param("seed", 0, "random seed of the camera noise", at_least=0),
-    Param("vision_topic", "", "publish a simulated visual odometry (T265-like PoseStamped in map) here; '' = none"),
+    Param("vision_topic", "", "publish a simulated visual odometry (a T265's, in map) here; '' = none"),
+    Param("vision_type", "odometry", "vision_topic's type: 'odometry' = nav_msgs/Odometry (pose and velocity), "
+          "'pose' = geometry_msgs/PoseStamped", choices=VISION_TYPES),
     Param("vision_rate", 30.0, "visual odometry rate", "Hz", greater_than=0.0, at_most=200.0),
     Param("vision_noise", 0.005, "white noise of the visual odometry position", "m", at_least=0.0),
     Param("vision_drift", 0.002, "random-walk drift of the visual odometry position", "m/sqrt(s)", at_least=0.0),
+    Param("vision_velocity_noise", 0.02, "white noise of the visual odometry velocity", "m/s", at_least=0.0),
 ), relations=(
-    lambda p: None if not p["vision_topic"] or p["fcu"] == "builtin" or p["pose_topic"] != "/vehicle/pose" else
-    "parameter 'vision_topic' needs fcu=builtin or a ground-truth pose_topic (the autopilot's own estimate is no truth "
-    "to derive a visual odometry from)",
+    lambda p: None if not p["vision_topic"] or p["fcu"] == "builtin" or p["truth_topic"] else
+    "parameter 'vision_topic' needs fcu=builtin or a truth_topic (the autopilot's own estimate is no truth to derive "
+    "a visual odometry from)",
 ))
 FCU_PARAMS = ParamSet("sim_node fcu", tuple(
     Param(**{**p.__dict__, "name": "fcu." + p.name}) for p in SIM_FCU_PARAMS if p.name not in ("start", "start_yaw")))
@@ -179,6 +189,8 @@ class SimNode(Node):
             self.fcu = FcuProcess(self._fcu_config()).start()
             self.get_logger().info(f"simulated PX4 on udp 127.0.0.1:{self.fcu.port} "
                                    f"(sending to {self.p['fcu.remote_port']}), world {self.world.name}")
+        elif self.p["truth_topic"]:
+            self.create_subscription(Odometry, self.p["truth_topic"], self._on_truth, SENSOR_QOS)
         else:
             self.create_subscription(PoseStamped, self.p["pose_topic"], self._on_vehicle_pose, SENSOR_QOS)
             self.create_subscription(TwistStamped, "/vehicle/velocity", self._on_vehicle_velocity, SENSOR_QOS)
@@ -199,7 +211,10 @@ class SimNode(Node):
         self.vision_drift = np.zeros(3)
         self.vision_rng = np.random.default_rng(self.p["seed"] + 1)
         if self.p["vision_topic"]:
-            self.vision_pub = self.create_publisher(PoseStamped, self.p["vision_topic"], SENSOR_QOS)
+            if self.p["vision_type"] == "odometry":
+                self.vision_pub = self.create_publisher(Odometry, self.p["vision_topic"], SENSOR_QOS)
+            else:
+                self.vision_pub = self.create_publisher(PoseStamped, self.p["vision_topic"], SENSOR_QOS)
             self.create_timer(1.0 / self.p["vision_rate"], self._publish_vision)
         self.create_timer(1.0 / self.p["camera_rate"], self._render)
         self.create_timer(1.0 / self.p["log_rate"], self._log_state)
@@ -220,12 +235,25 @@ class SimNode(Node):
         quat = np.array([q.x, q.y, q.z, q.w])
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)) and np.linalg.norm(quat) > 0.5):
             return
+        self._place(stamp_to_seconds(msg.header.stamp), pos, quat)
+
+    def _on_truth(self, msg: Odometry) -> None:
+        try:
+            pos, quat, vel = odometry_state(msg)
+        except ValueError:
+            return
+        self._place(stamp_to_seconds(msg.header.stamp), pos, quat)
+        if np.all(np.isfinite(vel)):
+            self.external_velocity = self.placement[0].T @ vel
+
+    def _place(self, stamp: float, pos: np.ndarray, quat: np.ndarray) -> None:
+        """The vehicle's pose in map -> in the world (placed at the first pose)."""
         if self.placement is None:
             self.placement = self._place_world(pos, quat)
             self.get_logger().info(f"world {self.world.name} placed at the first vehicle pose {pos.round(2).tolist()}")
         R, t = self.placement
         q_world = quat_multiply(matrix_to_quat(R.T), quat)
-        self.external_pose = (stamp_to_seconds(msg.header.stamp), R.T @ (pos - t), q_world)
+        self.external_pose = (stamp, R.T @ (pos - t), q_world)
 
     def _on_vehicle_velocity(self, msg: TwistStamped) -> None:
         v = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z])
@@ -294,19 +322,26 @@ class SimNode(Node):
         return msg
 
     def _publish_vision(self) -> None:
-        """A visual-odometry pose: truth + random-walk drift + white noise (a T265 on the vehicle)."""
+        """A visual odometry: truth + random-walk drift + white noise (a T265 on the vehicle)."""
         state = self._true_state()
         if state is None:
             return
-        pos, _, quat = state
+        pos, vel, quat = state
         dt = 1.0 / self.p["vision_rate"]
         self.vision_drift += self.vision_rng.normal(0.0, self.p["vision_drift"] * math.sqrt(dt), 3)
         measured = np.asarray(pos, dtype=float) + self.vision_drift + self.vision_rng.normal(
             0.0, self.p["vision_noise"], 3)
+        velocity = np.asarray(vel, dtype=float) + self.vision_rng.normal(0.0, self.p["vision_velocity_noise"], 3)
         if self.placement is not None:  # external: back into map, the frame of the autopilot's truth
             R, t = self.placement
-            measured, quat = R @ measured + t, quat_multiply(matrix_to_quat(R), quat)
-        self.vision_pub.publish(self._map_pose(measured, quat))
+            measured, quat, velocity = R @ measured + t, quat_multiply(matrix_to_quat(R), quat), R @ velocity
+        pose = self._map_pose(measured, quat)
+        if self.p["vision_type"] == "pose":
+            self.vision_pub.publish(pose)
+            return
+        msg = Odometry()
+        msg.header, msg.child_frame_id = pose.header, "base_link"
+        self.vision_pub.publish(fill_odometry(msg, measured, quat, velocity))
 
     # --- ground truth -------------------------------------------------------------------
     def _log_state(self) -> None:

@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.fcu and args.vision:
         # the SITL's ground truth renders the cameras and drives the simulated T265, which the autopilot fuses
-        overrides = ["sim_node.fcu=external", f"sim_node.pose_topic={TRUTH_TOPIC}",
+        overrides = ["sim_node.fcu=external", f"sim_node.truth_topic={TRUTH_TOPIC}",
                      f"mavlink_bridge_node.truth_topic={TRUTH_TOPIC}", f"mavlink_bridge_node.fcu_url={args.fcu}",
                      *overrides]
     elif args.fcu:
