@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,8 @@ SIM_ONLY_PARAMS = ParamSet(
         Param("camera_noise", True, "the camera model's depth noise and dropout holes"),
         Param("perception_latency", 0.05, "G1/G2 reach the controller this long after the frame", "s",
               at_least=0.0, at_most=1.0),
+        Param("state_latency", 0.0, "the vehicle state (pose, velocity) reaches the controller this long after it "
+              "was true (a real FCU's estimate and link)", "s", at_least=0.0, at_most=1.0),
         Param("pose_noise", 0.0, "Gaussian noise on the pose the controller receives (position, m)", "m",
               at_least=0.0),
         Param("r", 0.45, "R of law (6) in velocity mode (28) (its speed is v_avg, its period the frame period)",
@@ -363,6 +366,7 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
     below: float | None = floor
     log.stop_reason = f"duration {duration:g} s reached"
     wall0 = time.perf_counter()
+    reported: deque = deque()  # (t, position, attitude, velocity) as the FCU reports them, oldest first
     for k in range(n_steps + 1):
         t = k * dt
         s = model.state
@@ -385,8 +389,12 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
                 core.on_goal(t, g1_map, g2_map - g1_map, stamp=delivery.stamp)
                 if p["trajectory"] == "velocity":
                     core.on_velocity_command(t, cmd.velocity, stamp=delivery.stamp)
-        core.on_pose(t, pos_seen, s.attitude_xyzw)
-        core.on_twist(t, s.velocity)
+        reported.append((t, pos_seen, s.attitude_xyzw, s.velocity))
+        while len(reported) > 1 and reported[1][0] <= t - p["state_latency"] + 1e-9:
+            reported.popleft()
+        _, pos_r, att_r, vel_r = reported[0]
+        core.on_pose(t, pos_r, att_r)
+        core.on_twist(t, vel_r)
         core.on_vehicle_state(fcu.armed, fcu.offboard, True, model.landed)
         out = core.step(t)
         for action in out.mission.actions:

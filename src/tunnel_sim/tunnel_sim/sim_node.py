@@ -38,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import math
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +47,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64, String
@@ -181,6 +183,11 @@ class SimNode(Node):
         self.create_subscription(String, "/control/mission_state", self._on_mission, LATCHED_QOS)
         self.setpoint: tuple[float, np.ndarray] | None = None  # (thrust, roll-pitch-yaw), newest command
         self.create_subscription(PoseStamped, "/control/setpoint", self._on_setpoint, COMMAND_QOS)
+        # The SITL truth and the simulated T265 made from it: a second node on its own executor thread.
+        # Queued behind the 70-120 ms renders in this one (PX4 SITL, lab1), a 30 Hz T265 came out at
+        # 13-28 Hz and 50-75 ms late, which the autopilot's EKF fused as current.
+        self.vio_node = Node("sim_node_vio") if self.p["truth_topic"] or self.p["vision_topic"] else None
+        self._vio_executor: SingleThreadedExecutor | None = None
         self.fcu: FcuProcess | None = None  # its own process: rendering must not stall it
         self.placement: tuple[np.ndarray, np.ndarray] | None = None  # external: map = R world + t
         self.external_pose: tuple[float, np.ndarray, np.ndarray] | None = None  # (t, p, q) in the world
@@ -190,7 +197,7 @@ class SimNode(Node):
             self.get_logger().info(f"simulated PX4 on udp 127.0.0.1:{self.fcu.port} "
                                    f"(sending to {self.p['fcu.remote_port']}), world {self.world.name}")
         elif self.p["truth_topic"]:
-            self.create_subscription(Odometry, self.p["truth_topic"], self._on_truth, SENSOR_QOS)
+            self.vio_node.create_subscription(Odometry, self.p["truth_topic"], self._on_truth, SENSOR_QOS)
         else:
             self.create_subscription(PoseStamped, self.p["pose_topic"], self._on_vehicle_pose, SENSOR_QOS)
             self.create_subscription(TwistStamped, "/vehicle/velocity", self._on_vehicle_velocity, SENSOR_QOS)
@@ -212,13 +219,26 @@ class SimNode(Node):
         self.vision_rng = np.random.default_rng(self.p["seed"] + 1)
         if self.p["vision_topic"]:
             if self.p["vision_type"] == "odometry":
-                self.vision_pub = self.create_publisher(Odometry, self.p["vision_topic"], SENSOR_QOS)
+                self.vision_pub = self.vio_node.create_publisher(Odometry, self.p["vision_topic"], SENSOR_QOS)
             else:
-                self.vision_pub = self.create_publisher(PoseStamped, self.p["vision_topic"], SENSOR_QOS)
-            self.create_timer(1.0 / self.p["vision_rate"], self._publish_vision)
+                self.vision_pub = self.vio_node.create_publisher(PoseStamped, self.p["vision_topic"], SENSOR_QOS)
+            self.vio_node.create_timer(1.0 / self.p["vision_rate"], self._publish_vision)
         self.create_timer(1.0 / self.p["camera_rate"], self._render)
         self.create_timer(1.0 / self.p["log_rate"], self._log_state)
         self.status = StatusPublisher(self, self._status)
+        if self.vio_node is not None:
+            self._vio_executor = SingleThreadedExecutor(context=self.context)
+            self._vio_executor.add_node(self.vio_node)
+            threading.Thread(target=self._spin_vio, name="sim-vio", daemon=True).start()
+
+    def _spin_vio(self) -> None:
+        try:
+            self._vio_executor.spin()
+        except ExternalShutdownException:
+            pass
+        except Exception:
+            if self.context.ok():  # a take() racing the shutdown is an orderly stop (run_node)
+                raise
 
     # --- vehicle state ------------------------------------------------------------------
     def _fcu_config(self) -> SimFcuConfig:
@@ -402,7 +422,11 @@ class SimNode(Node):
         return level, f"world {self.world.name}, {len(self.cameras)} camera(s)", values
 
     def close(self) -> None:
-        """Stop the FCU, then write summary.json and the plots (called on shutdown)."""
+        """Stop the T265 thread and the FCU, then write summary.json and the plots (called on shutdown)."""
+        if self._vio_executor is not None:
+            self._vio_executor.shutdown(timeout_sec=1.0)
+            self.vio_node.destroy_node()
+            self._vio_executor = None
         if self.fcu is not None:
             self.fcu.stop()
             self.fcu = None
