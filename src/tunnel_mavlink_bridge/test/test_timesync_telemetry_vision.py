@@ -33,6 +33,23 @@ def test_timesync_picks_the_least_delayed_sample():
     assert ts.fcu_to_local_ns(offset + 5 * 10**9) == pytest.approx(5 * 10**9, abs=2.5 * MS)
 
 
+def test_timesync_follows_a_drifting_fcu_clock():
+    """PX4 SITL's clock ran 1 % slow (its simulation's pace): the offset moves 10 ms a second, and
+    the least-queued of the last ten samples alone would map stamps up to 0.1 s off."""
+    ts = TimeSync(window=10)
+    rng = np.random.default_rng(2)
+    local, offset0, rate = 1_000_000 * MS, 7_000 * MS, -0.01
+    for _ in range(12):
+        fcu_at = lambda t: int(t + offset0 + rate * (t - 1_000_000 * MS))  # noqa: E731
+        up, down = rng.uniform(0.1, 0.5) * MS, rng.uniform(0.1, 0.5) * MS
+        _, ts1 = ts.request(local)
+        assert ts.handle_response(fcu_at(local + up), ts1, int(local + up + down))
+        local += 1000 * MS
+    assert ts.drift == pytest.approx(rate, rel=0.05)
+    now = local - 500 * MS  # an FCU stamp half a second after the last sample
+    assert ts.fcu_to_local_ns(fcu_at(now)) == pytest.approx(now, abs=1 * MS)
+
+
 def test_timesync_ignores_foreign_and_slow_answers_and_restarts_after_a_jump():
     ts = TimeSync(max_rtt_ns=50 * MS)
     assert not ts.handle_response(123, 456, 789)  # not one of our requests
