@@ -31,12 +31,15 @@ class Fcu:
 
 
 def fly(params: dict, duration: float = 60.0, pose_gap: tuple[float, float] | None = None,
-        stall: tuple[float, float] | None = None):
+        stall: tuple[float, float] | None = None, attitude_time_constant: float = 0.15, state_delay: int = 0):
     """``pose_gap``: no pose or velocity in [t0, t1). ``stall``: the node is not scheduled in [t0, t1)
     (no cycle, no input read); the first cycle after it runs before the queued inputs are read, as
-    an rclpy executor runs a due timer first."""
+    an rclpy executor runs a due timer first. ``state_delay``: the pose and velocity reach the core
+    this many 10 ms cycles late."""
     core = ControlCore(params)
-    model = QuadrotorModel(QuadrotorParams(ground_z=0.0), QuadrotorState.at_rest([0, 0.3, 0], yaw=0.2))
+    model = QuadrotorModel(QuadrotorParams(ground_z=0.0, attitude_time_constant=attitude_time_constant),
+                           QuadrotorState.at_rest([0, 0.3, 0], yaw=0.2))
+    reported = []
     fcu = Fcu()
     log = []
     dt = 0.01
@@ -50,9 +53,11 @@ def fly(params: dict, duration: float = 60.0, pose_gap: tuple[float, float] | No
             continue
         if stall is not None and t - dt < stall[1] <= t:
             fcu.handle(core.step(t).mission.actions)  # the late cycle: the queued inputs are read after it
+        reported.append(s.copy())
+        late = reported[max(0, len(reported) - 1 - state_delay)]
         if pose_gap is None or not pose_gap[0] <= t < pose_gap[1]:
-            core.on_pose(t, s.position, s.attitude_xyzw)
-            core.on_twist(t, s.velocity)
+            core.on_pose(t, late.position, late.attitude_xyzw)
+            core.on_twist(t, late.velocity)
         core.on_cloud(t)
         core.on_vehicle_state(fcu.armed, fcu.offboard, True, model.landed)
         if k % 10 == 0 and s.position[0] < END_X:
@@ -99,6 +104,32 @@ def test_full_mission_in_a_corridor(mode):
 def test_tracking_error_is_small_in_minjerk_mode():
     _, _, log = fly({"trajectory": "minjerk"})
     errs = [np.linalg.norm(out.reference.position - st.position) for _, out, st in log
+            if out.reference is not None and out.mission.state == MissionState.AUTONOMOUS]
+    assert np.sqrt(np.mean(np.square(errs))) < 0.03
+
+
+def _roll_spread(log) -> float:
+    """Standard deviation of the commanded roll in AUTONOMOUS (deg): the lateral convergence onto the axis
+    from 0.3 m off, and any ringing of the position loop on top."""
+    rolls = [np.degrees(np.arcsin(np.clip(2 * (q[3] * q[0] + q[1] * q[2]), -1, 1)))
+             for q in (out.setpoint.attitude_xyzw for _, out, _ in log
+                       if out.setpoint is not None and out.mission.state == MissionState.AUTONOMOUS)]
+    return float(np.std(rolls))
+
+
+def test_state_prediction_damps_a_slow_autopilot():
+    """PX4 SITL: an attitude response of 0.17 s and the state ~0.1 s old ring the position loop at ~1 Hz
+    (docs/autopilots.md); predicting the state 0.2 s ahead through a model of that response damps it,
+    and leaves the tracking of our own quadrotor model as it was."""
+    slow = {"attitude_time_constant": 0.17, "state_delay": 10}
+    _, _, measured = fly({"trajectory": "minjerk", "state_prediction": 0.0}, **slow)
+    _, model, predicted = fly({"trajectory": "minjerk", "state_prediction": 0.2}, **slow)
+    _, _, ours = fly({"trajectory": "minjerk", "state_prediction": 0.2})
+    # measured: 0.46 deg without the prediction, 0.33 with it, 0.28 on our own model
+    assert _roll_spread(predicted) < 0.8 * _roll_spread(measured)
+    assert _roll_spread(predicted) < 1.3 * _roll_spread(ours)
+    assert model.landed and model.state.position[0] > END_X
+    errs = [np.linalg.norm(out.reference.position - st.position) for _, out, st in ours
             if out.reference is not None and out.mission.state == MissionState.AUTONOMOUS]
     assert np.sqrt(np.mean(np.square(errs))) < 0.03
 

@@ -28,6 +28,8 @@ from tunnel_control.reference import TRAJECTORY_PARAMS, ReferenceGenerator
 from tunnel_control.smc import CONTROLLER_PARAMS, AttitudeThrust, Reference, SlidingModeController
 from tunnel_control.trapezoid import YawRamp
 
+_XY = np.array([1.0, 1.0, 0.0])
+
 #: A cycle this many periods late means the node itself was not running (a loaded computer): the
 #: inputs that arrived meanwhile are still queued, so their receipt times say nothing yet.
 STALL_PERIODS = 5
@@ -53,6 +55,9 @@ LOOP_PARAMS = ParamSet(
         Param("touchdown_speed", 0.1, "touchdown: vertical speed below this while the descent reference is "
               "well below the vehicle", "m/s", greater_than=0.0),
         Param("touchdown_time", 1.0, "... for this long", "s", greater_than=0.0),
+        Param("state_prediction", 0.0, "track with the horizontal state predicted this far ahead, against the "
+              "reference as far ahead (a Smith predictor for the autopilot's attitude response, modelled as a "
+              "first-order lag of this time constant); 0 = the measured state", "s", at_least=0.0, at_most=0.5),
     ),
 )
 
@@ -86,6 +91,8 @@ class ControlCore:
         self.controller = SlidingModeController(self.p)
         self.hover = HoverThrustEstimator(self.p)  # the controller's hover thrust, learned in flight
         self._takeoff_began: float | None = None
+        self._a_cmd = np.zeros(3)  # state_prediction: the last horizontal command and the modelled response
+        self._a_model = np.zeros(3)
         self._ground_z: float | None = None  # height of the pose where the vehicle was last on the ground
         self.reference = ReferenceGenerator(self.p)
         self.mission = Mission(self.p)
@@ -401,12 +408,36 @@ class ControlCore:
         if track == Track.NONE or not pose_fresh or pos is None or vel is None or att is None:
             return None, None
         if track == Track.IDLE:
+            self._a_cmd, self._a_model = np.zeros(3), np.zeros(3)  # on the ground: nothing in flight
             yaw = yaw_from_quat(att)
             return AttitudeThrust(quat_from_yaw(yaw), 0.0, 0.0, 0.0, np.zeros(3), np.zeros(3), False), None
         if track == Track.FOLLOW and self.mode == "velocity":
             return self._velocity_mode(t, dt, vel, att)
-        ref = self.reference.sample(t)
-        return self.controller.track(ref, pos, vel, att), ref
+        lead = self.p["state_prediction"]
+        if lead > 0:
+            pos, vel = self._predicted(pos, vel, lead, dt)
+        ref = tracked = self.reference.sample(t)
+        if lead > 0:
+            ahead = self.reference.sample(t + lead)
+            tracked = Reference(np.where(_XY > 0, ahead.position, ref.position), np.where(_XY > 0, ahead.velocity,
+                                ref.velocity), np.where(_XY > 0, ahead.acceleration, ref.acceleration), ref.yaw,
+                                ref.yaw_rate)
+        out = self.controller.track(tracked, pos, vel, att)
+        self._a_cmd = out.a_cmd * _XY
+        return out, ref
+
+    def _predicted(self, pos: np.ndarray, vel: np.ndarray, lead: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The horizontal state ``lead`` s ahead (a Smith predictor): the tilt, and so the horizontal
+        acceleration, follows the commanded one with the time constant ``lead`` (a model of the
+        autopilot's attitude response, not its measured attitude: that feedback made a 2 Hz
+        oscillation on PX4); over the horizon the last command is held."""
+        tau = lead
+        self._a_model += (self._a_cmd - self._a_model) * (1.0 - math.exp(-dt / tau))
+        a_c, a_m = self._a_cmd, self._a_model
+        decay = tau * (1.0 - math.exp(-lead / tau))
+        dv = a_c * lead + (a_m - a_c) * decay
+        dp = vel * lead * _XY + 0.5 * a_c * lead * lead + (a_m - a_c) * tau * (lead - decay)
+        return pos + dp, vel + dv
 
     def _velocity_mode(self, t: float, dt: float, vel: np.ndarray, att: np.ndarray
                        ) -> tuple[AttitudeThrust, Reference]:
