@@ -38,6 +38,12 @@ VISION = {
                   "EK3_SRC1_YAW": 6},
 }
 
+#: The stack's parameters per autopilot (a vehicle's tuning, as MPC_* is PX4's). PX4 SIH's attitude follows
+#: its setpoint 0.17 s late (measured in its log, vehicle_attitude_setpoint -> vehicle_attitude_groundtruth)
+#: and the pose reaches control_node some 30 ms old: with the position loop's default gains that rings at
+#: ~1 Hz (docs/autopilots.md); control_node's Smith predictor models it. ArduCopter flies without.
+STACK = {"px4": ("control_node.state_prediction=0.2",), "ardupilot": ()}
+
 #: The worlds flown on each autopilot: the paper's lab tunnels and one Table I scenario.
 WORLDS = ("lab1", "lab2", "lab3", "a")
 
@@ -150,8 +156,8 @@ class Autopilot:
     def demo(self, run_dir: Path, *params: str, world: str = "lab2", record: bool = True, vision: bool = False) -> Demo:
         """``tunnelnav demo --fcu URL`` (``--vision``: vision-only from the SITL's truth) in this autopilot's
         namespace."""
-        return Demo(run_dir, *params, world=world, record=record, fcu_url=self.url, launcher=self.ns.enter,
-                    cli_args=("--vision",) if vision else ())
+        return Demo(run_dir, *STACK[self.name], *params, world=world, record=record, fcu_url=self.url,
+                    launcher=self.ns.enter, cli_args=("--vision",) if vision else ())
 
 
 @dataclass
