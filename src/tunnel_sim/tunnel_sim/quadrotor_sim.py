@@ -389,7 +389,7 @@ def fly_quadrotor(world: World, params: dict[str, Any], duration: float, noise: 
                 core.on_goal(t, g1_map, g2_map - g1_map, stamp=delivery.stamp)
                 if p["trajectory"] == "velocity":
                     core.on_velocity_command(t, cmd.velocity, stamp=delivery.stamp)
-        reported.append((t, pos_seen, s.attitude_xyzw, s.velocity))
+        reported.append((t, np.array(pos_seen, dtype=float), s.attitude_xyzw.copy(), s.velocity.copy()))
         while len(reported) > 1 and reported[1][0] <= t - p["state_latency"] + 1e-9:
             reported.popleft()
         _, pos_r, att_r, vel_r = reported[0]
