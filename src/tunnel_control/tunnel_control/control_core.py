@@ -30,6 +30,13 @@ from tunnel_control.trapezoid import YawRamp
 
 _XY = np.array([1.0, 1.0, 0.0])
 
+
+def _horizontal_from(ahead: Reference, now: Reference) -> Reference:
+    """``ahead``'s horizontal position, velocity and acceleration with ``now``'s vertical ones and yaw."""
+    pick = _XY > 0
+    return Reference(np.where(pick, ahead.position, now.position), np.where(pick, ahead.velocity, now.velocity),
+                     np.where(pick, ahead.acceleration, now.acceleration), now.yaw, now.yaw_rate)
+
 #: A cycle this many periods late means the node itself was not running (a loaded computer): the
 #: inputs that arrived meanwhile are still queued, so their receipt times say nothing yet.
 STALL_PERIODS = 5
@@ -416,12 +423,8 @@ class ControlCore:
         lead = self.p["state_prediction"]
         if lead > 0:
             pos, vel = self._predicted(pos, vel, lead, dt)
-        ref = tracked = self.reference.sample(t)
-        if lead > 0:
-            ahead = self.reference.sample(t + lead)
-            tracked = Reference(np.where(_XY > 0, ahead.position, ref.position), np.where(_XY > 0, ahead.velocity,
-                                ref.velocity), np.where(_XY > 0, ahead.acceleration, ref.acceleration), ref.yaw,
-                                ref.yaw_rate)
+        ref = self.reference.sample(t)
+        tracked = _horizontal_from(self.reference.sample(t + lead), ref) if lead > 0 else ref
         out = self.controller.track(tracked, pos, vel, att)
         self._a_cmd = out.a_cmd * _XY
         return out, ref
@@ -431,12 +434,11 @@ class ControlCore:
         acceleration, follows the commanded one with the time constant ``lead`` (a model of the
         autopilot's attitude response, not its measured attitude: that feedback made a 2 Hz
         oscillation on PX4); over the horizon the last command is held."""
-        tau = lead
-        self._a_model += (self._a_cmd - self._a_model) * (1.0 - math.exp(-dt / tau))
+        self._a_model += (self._a_cmd - self._a_model) * (1.0 - math.exp(-dt / lead))
         a_c, a_m = self._a_cmd, self._a_model
-        decay = tau * (1.0 - math.exp(-lead / tau))
+        decay = lead * (1.0 - math.exp(-1.0))  # the lag's share of the horizon (time constant = horizon)
         dv = a_c * lead + (a_m - a_c) * decay
-        dp = vel * lead * _XY + 0.5 * a_c * lead * lead + (a_m - a_c) * tau * (lead - decay)
+        dp = vel * lead * _XY + 0.5 * a_c * lead * lead + (a_m - a_c) * lead * (lead - decay)
         return pos + dp, vel + dv
 
     def _velocity_mode(self, t: float, dt: float, vel: np.ndarray, att: np.ndarray

@@ -128,9 +128,7 @@ class MavlinkBridgeNode(Node):
 
     def _on_vision(self, msg: PoseStamped) -> None:
         p, o = msg.pose.position, msg.pose.orientation
-        why = self.bridge.submit_vision((p.x, p.y, p.z), (o.x, o.y, o.z, o.w), stamp_to_seconds(msg.header.stamp))
-        if why:
-            self._log.warning(f"vision pose dropped: {why}")
+        self._forward_vision("vision pose", msg.header.stamp, (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))
 
     def _on_vision_odometry(self, msg: Odometry) -> None:
         try:
@@ -138,10 +136,13 @@ class MavlinkBridgeNode(Node):
         except ValueError as exc:
             self._log.warning(f"vision odometry dropped: {exc}")
             return
-        why = self.bridge.submit_vision(position, quat, stamp_to_seconds(msg.header.stamp),
-                                        None if any(math.isnan(v) for v in velocity) else velocity)
+        self._forward_vision("vision odometry", msg.header.stamp, position, quat,
+                             None if any(math.isnan(v) for v in velocity) else velocity)
+
+    def _forward_vision(self, what: str, stamp: Time, position: Any, quat: Any, velocity: Any = None) -> None:
+        why = self.bridge.submit_vision(position, quat, stamp_to_seconds(stamp), velocity)
         if why:
-            self._log.warning(f"vision odometry dropped: {why}")
+            self._log.warning(f"{what} dropped: {why}")
 
     def _service(self, call: Any) -> Any:
         """A coroutine service callback (in its own callback group): the command runs, and waits for
